@@ -1,0 +1,3 @@
+from mvrender.cli import main
+
+raise SystemExit(main())

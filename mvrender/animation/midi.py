@@ -1,0 +1,468 @@
+"""Read a Standard MIDI File into drum events, in seconds.
+
+Chunks are split here (unknown chunk types are skipped, as the SMF specification says); track events
+are decoded one by one with mido's message helpers, so every problem can name its byte offset.
+Ticks become seconds once, here, through the merged tempo map (or directly for SMPTE division);
+nothing downstream sees ticks. Channels are reported 1-based, times in seconds, velocities in 0..1.
+
+Leniency: a track chunk whose declared length runs past the end of the file is read up to the cut
+(a RuntimeWarning says so and a half-written last event is dropped). Everything else that is
+malformed (no MThd, a cut header, an illegal status byte, a data byte with no running status, a bad
+SMPTE frame rate) raises MidiError with one line naming the file. Running status survives meta and
+sysex events, as in mido and most players.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+import tomllib
+import warnings
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+
+import mido
+import numpy as np
+from mido.messages.specs import SPEC_BY_STATUS
+from mido.midifiles.meta import build_meta_message
+
+from ..errors import KitError, MidiError
+from .events import DrumEvent
+
+DEFAULT_NOTE_MAP = Path(__file__).resolve().parents[2] / "kits" / "notemap-gm.toml"
+DEFAULT_TEMPO_US = 500_000                       # 120 bpm
+SMPTE_FPS = {-24: 24.0, -25: 25.0, -29: 30000 / 1001, -30: 30.0}
+TD11_ONLY_NOTES = frozenset({22, 26})            # hi-hat edge notes only the Roland TD-11 sends
+GM_DRUM_CHANNEL = 9                              # 0-based (channel 10)
+MAX_DURATION_S = 24 * 3600.0                     # longer means corrupt delta times
+_TYPE_RE = re.compile(r"[A-Z][A-Z0-9_]*")
+
+
+@dataclass(frozen=True)
+class NoteMap(Mapping):
+    """Note number -> event type. Behaves as the ``gm`` table; ``td11`` holds the TD-11 overrides."""
+
+    gm: Mapping[int, str]
+    td11: Mapping[int, str]
+    path: str = ""
+
+    def __getitem__(self, note: int) -> str:
+        return self.gm[note]
+
+    def __iter__(self):
+        return iter(self.gm)
+
+    def __len__(self) -> int:
+        return len(self.gm)
+
+
+def load_note_map(path: str | Path = DEFAULT_NOTE_MAP) -> NoteMap:
+    """Read and validate a note-map TOML: tables ``[gm]`` (required) and ``[td11]`` (optional)."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise KitError(f"cannot read note map: {e.strerror or e}", path=path) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise KitError(f"invalid TOML: {e}", path=path) from None
+    for key in raw:
+        if key not in ("gm", "td11", "description"):
+            raise KitError("unknown key (allowed: gm, td11, description)", path=path, field=key)
+    if "gm" not in raw:
+        raise KitError("missing table [gm]", path=path, field="gm")
+    gm, td11 = (_note_table(raw.get(name, {}), path, name) for name in ("gm", "td11"))
+    return NoteMap(gm, td11, str(path))
+
+
+def _note_table(table, path: Path, name: str) -> Mapping[int, str]:
+    if not isinstance(table, dict):
+        raise KitError(f"must be a table of note = \"TYPE\", got {table!r}", path=path, field=name)
+    out = {}
+    for key, value in table.items():
+        where = f"{name}.{key}"
+        if not (key.isascii() and key.isdigit() and 0 <= int(key) <= 127):
+            raise KitError(f"note must be an integer 0..127, got {key!r}", path=path, field=where)
+        if not (isinstance(value, str) and _TYPE_RE.fullmatch(value)):
+            raise KitError(f"event type must be an upper-case name like \"SNARE\", got {value!r}",
+                           path=path, field=where)
+        out[int(key)] = value
+    return MappingProxyType(out)
+
+
+@dataclass(frozen=True)
+class MidiRead:
+    """What a MIDI file holds for the drummer. All times are seconds from the start of the song."""
+
+    path: str
+    events: tuple[DrumEvent, ...]                         # sorted by (time_s, note); doubles removed
+    duration_s: float                                     # end of the chosen part (last event / end of track)
+    tempo_changes: tuple[tuple[float, float], ...]        # (time_s, bpm); first at 0.0
+    time_signatures: tuple[tuple[float, int, int], ...]   # (time_s, numerator, denominator); first at 0.0
+    beats: np.ndarray                                     # (B,) float64 s; compound x/8 meters beat in dotted quarters
+    downbeats: np.ndarray                                 # (D,) float64 s, every bar start
+    meter_known: bool                                     # the file had a tempo or time-signature event
+    hihat_pedal: np.ndarray                               # (K, 2) float64: time_s, openness 0..1 (CC4)
+    unmapped: dict[int, int]                              # note -> count of note-ons not in the map
+    doubles_removed: int
+    drum_channel: int                                     # 1-based
+    track: str                                            # which track(s) the events came from
+    note_map_name: str                                    # "gm" or "td11"
+    warnings: tuple[str, ...]
+
+
+@dataclass
+class _Track:
+    """One MTrk, decoded. Each event carries ``key`` = (tick, track, position) for a stable merge."""
+
+    index: int
+    name: str = ""
+    end_tick: int = 0
+    notes: list = field(default_factory=list)     # (key, channel0, note, velocity), velocity > 0
+    cc4: list = field(default_factory=list)       # (key, channel0, value)
+    tempos: list = field(default_factory=list)    # (key, microseconds per quarter)
+    meters: list = field(default_factory=list)    # (key, numerator, denominator)
+    drum_parts: list = field(default_factory=list)  # (key, channel0 or None for reset, is_drum)
+
+
+class _Log(list):
+    """One-line warnings, each kept once."""
+
+    def __call__(self, text: str):
+        if text not in self:
+            self.append(text)
+
+
+def read_midi(path, note_map: Mapping[int, str], *, td11_overrides: Mapping[int, str] | None = None,
+              drum_channel: int | None = None, track: str | int | None = None,
+              sequence: int | None = None) -> MidiRead:
+    """Read the drum part of ``path``.
+
+    note_map       : note -> event type (a NoteMap also supplies the TD-11 overrides)
+    td11_overrides : used instead of the GM entries when the part plays note 22 or 26
+                     (None: ``note_map.td11`` if present; {} disables the detection)
+    drum_channel   : 1-based channel to read as drums, ignoring channel 10 and GS drum-part SysEx
+    track          : read notes only from this track (0-based index or case-insensitive name)
+    sequence       : SMF type 2 only: 0-based sequence (default: the first that has drum notes)
+    """
+    path, log = str(path), _Log()
+    try:
+        if drum_channel is not None and not (isinstance(drum_channel, int) and 1 <= drum_channel <= 16):
+            raise MidiError(f"must be in 1..16, got {drum_channel!r}", path=path, field="drum_channel")
+        if td11_overrides is None:
+            td11_overrides = getattr(note_map, "td11", None) or {}
+        fmt, division, tracks = _parse_file(path, log)
+        picked = _select_tracks(tracks, track, path)
+        if fmt != 2:
+            if sequence not in (None, 0):
+                log(f"sequence={sequence} ignored: only SMF type 2 files have sequences")
+            parts = [(tracks, picked, "track")]
+        elif sequence is not None:
+            if not 0 <= sequence < len(tracks):
+                raise MidiError(f"must be in 0..{len(tracks) - 1}, got {sequence}", path=path, field="sequence")
+            parts = [([tracks[sequence]], [tracks[sequence]], "sequence")]
+        else:
+            parts = [([t], [t], "sequence") for t in picked]
+        for context, chosen, label in parts:
+            read = _read_part(path, context, chosen, division, note_map, td11_overrides, drum_channel,
+                              label, log)
+            if read.events:
+                break
+        if not read.events:
+            raise _nothing_to_play(path, read, [t for p in parts for t in p[1]], drum_channel, fmt)
+        if fmt == 2:
+            log(f"SMF type 2 (independent sequences): read sequence {chosen[0].index} of {len(tracks)}")
+        return MidiRead(**{**read.__dict__, "warnings": tuple(log)})
+    finally:
+        for text in log:
+            warnings.warn(f"{path}: {text}", RuntimeWarning, stacklevel=2)
+
+
+# ---------------------------------------------------------------- chunks and events
+
+def _parse_file(path: str, log) -> tuple[int, int, list[_Track]]:
+    """Split MThd / MTrk chunks (skipping unknown ones); returns (format, division, tracks)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise MidiError(f"cannot read MIDI file: {e.strerror or e}", path=path) from None
+    if not data:
+        raise MidiError("empty file (0 bytes); expected a Standard MIDI File starting with 'MThd'", path=path)
+    if data[:4] != b"MThd":
+        raise MidiError(f"not a Standard MIDI File: no 'MThd' header at byte 0 (starts with {data[:8]!r})",
+                        path=path)
+    if len(data) < 14:
+        raise MidiError(f"MThd header cut off: the file has {len(data)} bytes, the header needs 14", path=path)
+    hlen = int.from_bytes(data[4:8], "big")
+    fmt, ntracks, division = struct.unpack(">HHH", data[8:14])
+    if hlen < 6 or fmt > 2:
+        raise MidiError(f"bad MThd header (length {hlen}, format {fmt}); allowed length >= 6, format 0, 1 or 2",
+                        path=path)
+    if division & 0x8000:
+        fps, tpf = (division >> 8) - 256, division & 0xFF
+        if fps not in SMPTE_FPS or tpf == 0:
+            raise MidiError(f"bad SMPTE time division 0x{division:04X} at byte 12: {fps} frames per second, "
+                            f"{tpf} ticks per frame (allowed -24, -25, -29, -30 and 1..255)", path=path)
+    elif division == 0:
+        raise MidiError("time division is 0 ticks per quarter note at byte 12 (allowed 1..32767)", path=path)
+    tracks, pos = [], 8 + hlen
+    while pos < len(data):
+        cid, clen = data[pos:pos + 4], int.from_bytes(data[pos + 4:pos + 8], "big")
+        if len(data) - pos < 8 or not all(0x20 <= c < 0x7F for c in cid):
+            log(f"ignored {len(data) - pos} trailing bytes at byte {pos} (not a chunk)")
+            break
+        body = pos + 8
+        if cid == b"MTrk":
+            cut = body + clen > len(data)
+            if cut:
+                log(f"track {len(tracks)} at byte {pos} declares {clen} bytes but the file ends after "
+                    f"{len(data) - body}: file truncated, read up to the cut")
+            tracks.append(_parse_track(data, body, min(body + clen, len(data)), len(tracks), cut, path, log))
+        else:
+            log(f"skipped unknown chunk {cid.decode()!r} ({clen} bytes) at byte {pos}")
+        pos = body + clen
+    if not tracks:
+        raise MidiError(f"no MTrk chunk found (the header promises {ntracks} tracks)", path=path)
+    if len(tracks) != ntracks:
+        log(f"the header promises {ntracks} tracks, the file has {len(tracks)}")
+    return fmt, division, tracks
+
+
+def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: str, log) -> _Track:
+    """Decode one MTrk body data[pos:end] (offsets in errors are file offsets)."""
+    tr, tick, status, n = _Track(index), 0, None, 0
+
+    def take(at: int, count: int) -> bytes:
+        if at + count > end:
+            raise IndexError
+        return data[at:at + count]
+
+    def varlen(at: int) -> tuple[int, int]:
+        value = 0
+        for i in range(4):
+            byte = take(at + i, 1)[0]
+            value = (value << 7) | (byte & 0x7F)
+            if byte < 0x80:
+                return value, at + i + 1
+        raise MidiError(f"variable-length number longer than 4 bytes at byte {at} (track {index})", path=path)
+
+    while pos < end:
+        start, n = pos, n + 1
+        try:
+            delta, pos = varlen(pos)
+            tick, byte, key = tick + delta, take(pos, 1)[0], (tick + delta, index, n)
+            if byte == 0xFF:
+                kind = take(pos + 1, 1)[0]
+                length, pos = varlen(pos + 2)
+                body, pos = take(pos, length), pos + length
+                if kind == 0x2F:
+                    break
+                if kind in (0x03, 0x51, 0x58):
+                    _meta(tr, key, kind, body, start, log)
+            elif byte in (0xF0, 0xF7):
+                length, pos = varlen(pos + 1)
+                body, pos = take(pos, length), pos + length
+                _sysex(tr, key, byte, body)
+            elif byte >= 0xF0:
+                raise MidiError(f"illegal status byte 0x{byte:02X} at byte {pos} (track {index}); a MIDI file "
+                                "allows only channel messages, F0/F7 sysex and FF meta events", path=path)
+            else:
+                if byte >= 0x80:
+                    status, pos = byte, pos + 1
+                elif status is None:
+                    raise MidiError(f"data byte 0x{byte:02X} at byte {pos} with no running status "
+                                    f"(track {index})", path=path)
+                size = SPEC_BY_STATUS[status]["length"] - 1
+                body, pos = take(pos, size), pos + size
+                if any(b >= 0x80 for b in body):
+                    raise MidiError(f"status byte inside a channel message at byte {start} (track {index})",
+                                    path=path)
+                msg = mido.Message.from_bytes([status, *body])
+                if msg.type == "note_on" and msg.velocity > 0:
+                    tr.notes.append((key, msg.channel, msg.note, msg.velocity))
+                elif msg.type == "control_change" and msg.control == 4:
+                    tr.cc4.append((key, msg.channel, msg.value))
+        except IndexError:
+            if not cut:
+                raise MidiError(f"event at byte {start} runs past the end of track {index}'s chunk "
+                                f"(bad track length)", path=path) from None
+            log(f"track {index}: dropped the event cut off at byte {start}")
+            break
+    tr.end_tick = tick
+    return tr
+
+
+def _meta(tr: _Track, key, kind: int, body: bytes, at: int, log):
+    try:
+        msg = build_meta_message(kind, list(body))
+    except (IndexError, ValueError):
+        log(f"ignored malformed meta event 0x{kind:02X} at byte {at}")
+        return
+    if kind == 0x03 and not tr.name:
+        tr.name = msg.name.strip()
+    elif kind == 0x51 and len(body) == 3 and msg.tempo > 0:
+        tr.tempos.append((key, msg.tempo))
+    elif kind == 0x58 and len(body) >= 2 and msg.numerator > 0 and body[1] <= 6:
+        tr.meters.append((key, msg.numerator, msg.denominator))
+    elif kind != 0x03:
+        log(f"ignored bad {'tempo' if kind == 0x51 else 'time signature'} {body.hex(' ')} at byte {at}")
+
+
+def _sysex(tr: _Track, key, byte: int, body: bytes):
+    """Roland GS drum-part SysEx (41 dev 42 12 40 1x 15 pp), GS reset and GM System On."""
+    b = body[:-1] if body.endswith(b"\xF7") else body
+    if byte == 0xF0 and len(b) >= 8 and b[0] == 0x41 and b[2:5] == b"\x42\x12\x40":
+        if b[5] & 0xF0 == 0x10 and b[6] == 0x15:
+            x = b[5] & 0x0F                     # part 10, 1..9, 11..16 -> channel
+            tr.drum_parts.append((key, 9 if x == 0 else (x - 1 if x <= 9 else x), b[7] != 0))
+        elif b[5:8] == b"\x00\x7F\x00":
+            tr.drum_parts.append((key, None, False))
+    elif byte == 0xF0 and b[:1] == b"\x7E" and b[2:4] == b"\x09\x01":
+        tr.drum_parts.append((key, None, False))
+
+
+def _select_tracks(tracks: list[_Track], track, path: str) -> list[_Track]:
+    if track is None:
+        return tracks
+    if isinstance(track, int) or str(track).isdigit():
+        if 0 <= int(track) < len(tracks):
+            return [tracks[int(track)]]
+    else:
+        hits = [t for t in tracks if t.name.casefold() == str(track).strip().casefold()]
+        if hits:
+            return hits
+    names = ", ".join(f"{t.index} {t.name!r}" if t.name else str(t.index) for t in tracks)
+    raise MidiError(f"no track {track!r} (tracks: {names})", path=path, field="track")
+
+
+# ---------------------------------------------------------------- tempo map and meter
+
+@dataclass(frozen=True)
+class _TempoMap:
+    """Piecewise-linear map between seconds and quarter notes; one row per tempo change."""
+
+    sec: np.ndarray   # (N,) seconds at each change, sec[0] = 0
+    qn: np.ndarray    # (N,) quarter notes at each change, qn[0] = 0
+    spq: np.ndarray   # (N,) seconds per quarter note from that change on
+
+    @classmethod
+    def build(cls, changes: list[tuple[float, int]], per_quarter: bool) -> _TempoMap:
+        """changes: (position, us per quarter) sorted, position in quarters (PPQ) or seconds (SMPTE)."""
+        pos, spq = [0.0], [DEFAULT_TEMPO_US / 1e6]
+        for p, us in changes:
+            if p == pos[-1]:
+                spq[-1] = us / 1e6               # same instant: the last one wins
+            else:
+                pos.append(p), spq.append(us / 1e6)
+        pos, spq = np.array(pos), np.array(spq)
+        steps = np.diff(pos) * (spq[:-1] if per_quarter else 1 / spq[:-1])
+        other = np.concatenate([[0.0], np.cumsum(steps)])
+        return cls(other, pos, spq) if per_quarter else cls(pos, other, spq)
+
+    def q_to_s(self, q):
+        j = np.searchsorted(self.qn, q, side="right") - 1
+        return self.sec[j] + (q - self.qn[j]) * self.spq[j]
+
+    def s_to_q(self, s):
+        j = np.searchsorted(self.sec, s, side="right") - 1
+        return self.qn[j] + (s - self.sec[j]) / self.spq[j]
+
+
+def _beat_grid(tmap: _TempoMap, meters: list[tuple[float, int, int]], end_q: float):
+    """Beats and bar starts, (B,) and (D,) float64 seconds, from [(quarter position, num, den)] to end_q."""
+    beats, bars = [], []
+    for i, (q0, num, den) in enumerate(meters):
+        last = i + 1 == len(meters)
+        q1 = end_q if last else meters[i + 1][0]
+        compound = num % 3 == 0 and num > 3 and den == 8
+        for step, out in ((4.0 / den * (3 if compound else 1), beats), (4.0 * num / den, bars)):
+            count = int(np.floor((min(q1, end_q) - q0) / step + 1e-9)) + 1 if q0 <= end_q + 1e-9 else 0
+            grid = q0 + step * np.arange(max(count, 0))
+            out.append(grid if last else grid[grid < q1 - 1e-9])
+    return tuple(np.asarray(tmap.q_to_s(np.concatenate(x)), dtype=np.float64) for x in (beats, bars))
+
+
+# ---------------------------------------------------------------- the drum part
+
+def _merged(tracks: list[_Track], attr: str) -> list:
+    return sorted(e for t in tracks for e in getattr(t, attr))
+
+
+def _read_part(path, context: list[_Track], chosen: list[_Track], division: int, note_map, td11,
+               drum_channel, label: str, log) -> MidiRead:
+    """Read drum events from ``chosen`` tracks, with tempo, meter and SysEx from ``context`` tracks."""
+    smpte = bool(division & 0x8000)
+    tick_s = 1.0 / (SMPTE_FPS[(division >> 8) - 256] * (division & 0xFF)) if smpte else 0.0
+    where = (lambda tick: tick * tick_s) if smpte else (lambda tick: tick / division)  # s or quarters
+    tempos, meters = _merged(context, "tempos"), _merged(context, "meters")
+    tmap = _TempoMap.build([(where(k[0]), us) for k, us in tempos], per_quarter=not smpte)
+    seconds = (lambda tick: tick * tick_s) if smpte else (lambda tick: float(tmap.q_to_s(tick / division)))
+    quarters = (lambda tick: float(tmap.s_to_q(tick * tick_s))) if smpte else (lambda tick: tick / division)
+
+    switches = {c: [((-1,), c == GM_DRUM_CHANNEL)] for c in range(16)}   # (key, is drum) per channel
+    for key, ch, drum in _merged(context, "drum_parts"):
+        for c in range(16) if ch is None else [ch]:
+            switches[c].append((key, drum if ch is not None else c == GM_DRUM_CHANNEL))
+
+    def is_drum(key, ch: int) -> bool:
+        if drum_channel is not None:
+            return ch == drum_channel - 1
+        return [d for k, d in switches[ch] if k <= key][-1]
+
+    seen, hits, doubles = set(), [], 0
+    for key, ch, note, vel in _merged(chosen, "notes"):
+        if is_drum(key, ch):
+            if (ch, key[0], note, vel) in seen:
+                doubles += 1
+                continue
+            seen.add((ch, key[0], note, vel))
+            hits.append((key, ch, note, vel))
+    name, table = "gm", dict(note_map)
+    if td11 and TD11_ONLY_NOTES & {h[2] for h in hits}:
+        name, table = "td11", {**table, **td11}
+        log("notes 22/26 (hi-hat edge) found: using the Roland TD-11 / Groove MIDI note map")
+    unmapped = Counter(h[2] for h in hits if h[2] not in table)
+    hits = [h for h in hits if h[2] in table]
+    events = sorted((DrumEvent(seconds(k[0]), table[n], v / 127, n, f"track {k[1]} ch {c + 1}")
+                     for k, c, n, v in hits), key=lambda e: (e.time_s, e.note))
+    if doubles:
+        log(f"removed {doubles} double events (same channel, time, note and velocity)")
+    if unmapped:
+        listed = ", ".join(f"{n}x{c}" for n, c in sorted(unmapped.items()))
+        log(f"{sum(unmapped.values())} note-ons not in the {name} note map were skipped (note x count: {listed})")
+
+    pedal = [(seconds(k[0]), 1.0 - v / 127) for k, c, v in _merged(chosen, "cc4") if is_drum(k, c)]
+    duration = max([seconds(max(t.end_tick for t in chosen))] + [e.time_s for e in events])
+    if duration > MAX_DURATION_S:
+        raise MidiError(f"the song would last {duration / 3600:.0f} hours (corrupt delta times?)", path=path)
+    meter_q = [(0.0, 4, 4)] + [(quarters(k[0]), n, d) for k, n, d in meters]
+    meter_q = [m for i, m in enumerate(meter_q) if i + 1 == len(meter_q) or meter_q[i + 1][0] > m[0]]
+    beats, bars = _beat_grid(tmap, meter_q, float(tmap.s_to_q(duration)))
+    channels = Counter(h[1] + 1 for h in hits)
+    used = sorted({h[0][1] for h in hits}) or [t.index for t in chosen]
+    names = {t.index: t.name for t in chosen}
+    track = f"{label}{'s' if len(used) > 1 else ''} " + ", ".join(
+        f"{i} {names[i]!r}" if names[i] else str(i) for i in used)
+    return MidiRead(
+        path=path, events=tuple(events), duration_s=float(duration),
+        tempo_changes=tuple((float(s), 60.0 / p) for s, p in zip(tmap.sec, tmap.spq)),
+        time_signatures=tuple((float(tmap.q_to_s(q)), n, d) for q, n, d in meter_q),
+        beats=beats, downbeats=bars, meter_known=bool(tempos or meters),
+        hihat_pedal=np.array(pedal, dtype=np.float64).reshape(-1, 2),
+        unmapped=dict(sorted(unmapped.items())), doubles_removed=doubles,
+        drum_channel=drum_channel or (channels.most_common(1)[0][0] if channels else GM_DRUM_CHANNEL + 1),
+        track=track, note_map_name=name, warnings=(),
+    )
+
+
+def _nothing_to_play(path: str, read: MidiRead, tracks: list[_Track], drum_channel, fmt: int) -> MidiError:
+    where = f"channel {drum_channel or 10}" + (f" in {len(tracks)} sequence(s) of SMF type 2" if fmt == 2 else "")
+    if read.unmapped:
+        listed = ", ".join(f"{n}x{c}" for n, c in read.unmapped.items())
+        return MidiError(f"no percussion notes in the {read.note_map_name} note map on {where} "
+                         f"(unmapped notes: {listed}); use a kit with a note map for them", path=path)
+    found = sorted({n[1] + 1 for t in tracks for n in t.notes})
+    seen = f"notes found on channels {', '.join(map(str, found))}" if found else "the file has no notes"
+    return MidiError(f"no percussion notes on {where} ({seen}); use --drum-channel / --track", path=path)

@@ -1,0 +1,346 @@
+"""UP/DOWN poses per (limb, event type), solved by inverse kinematics (beyond the paper's hand-set poses).
+
+DOWN puts the effector (stick tip for a hand, ball of the foot for a foot) on the event's hit point
+with a natural stick angle to the surface; UP raises the stick by the profile's stroke height, led by
+the wrist. Poses are angles of the limb's chain joints (degrees, the skeleton's convention).
+For each DOWN pose we also keep the pseudo-inverse of the effector Jacobian, so a hit point that has
+moved (a swinging cymbal, a half-open hi-hat) is reached by a first-order correction at run time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+from scipy.optimize import least_squares
+
+from mvrender.animation.kinematics import forward_kinematics, transform_points
+from mvrender.animation.kit import (FOOT_BALL_ON_BOARD, FOOTBOARD_DOWN_DEG, FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, Kit,
+                                    rotation_x)
+from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skeleton, build_skeleton
+
+STROKE_HEIGHT = 0.30        # metres the stick tip rises from DOWN to UP (profile default)
+UP_EXTRA_ANGLE = 38.0       # degrees the stick turns upwards from DOWN to UP
+FOOT_LIFT = 0.045           # metres the ball of the foot hovers above the resting board in UP
+TIP_TOLERANCE = 0.5e-3      # metres: a solve worse than this is reported
+
+
+def base_angles(skeleton: Skeleton) -> np.ndarray:
+    """(J, 3) the seated idle pose: slight forward lean, arms relaxed, thighs forward, shins down."""
+    a = np.zeros((len(skeleton.joints), 3))
+    idx = skeleton.index
+    a[idx("spine")] = (6.0, 0.0, 0.0)
+    a[idx("chest")] = (6.0, 0.0, 0.0)
+    a[idx("neck")] = (-6.0, 0.0, 0.0)
+    a[idx("head")] = (-8.0, 0.0, 0.0)
+    for s, sign in (("L", -1.0), ("R", 1.0)):
+        a[idx(f"shoulder.{s}")] = (35.0, 18.0 * sign, 0.0)
+        a[idx(f"elbow.{s}")] = (70.0, 0.0, 0.0)
+        a[idx(f"hip.{s}")] = (85.0, 10.0 * sign, 0.0)
+        a[idx(f"knee.{s}")] = (-85.0, 0.0, 0.0)
+    return a
+
+
+def chain_of(limb: str) -> tuple[str, ...]:
+    if limb in ("L", "R"):
+        return tuple(f"{j}.{limb}" for j in ARM_CHAIN)
+    side = "L" if limb == "LF" else "R"
+    return tuple(f"{j}.{side}" for j in LEG_CHAIN)
+
+
+def effector_of(limb: str) -> str:
+    return {"L": "stick_tip.L", "R": "stick_tip.R", "LF": "foot.L", "RF": "foot.R"}[limb]
+
+
+@dataclass
+class Pose:
+    """One solved pose of a limb chain."""
+
+    angles: np.ndarray              # (len(chain), 3) degrees
+    error: float                    # metres, effector to target after the solve
+    jac_pinv: np.ndarray | None = None   # (len(chain)*3, 3): d(angles)/d(target), degrees per metre
+
+
+@dataclass
+class PoseLibrary:
+    """UP and DOWN poses for every (limb, event type) a kit needs, plus head look-at poses."""
+
+    skeleton: Skeleton
+    base: np.ndarray                                  # (J, 3)
+    down: dict[tuple[str, str], Pose] = field(default_factory=dict)
+    up: dict[tuple[str, str], Pose] = field(default_factory=dict)
+    head: dict[str, np.ndarray] = field(default_factory=dict)   # type → (2, 3) neck, head angles
+    idle: dict[str, np.ndarray] = field(default_factory=dict)   # limb → (len(chain), 3)
+
+    def chain_indices(self, limb: str) -> np.ndarray:
+        return np.array([self.skeleton.index(n) for n in chain_of(limb)])
+
+
+class Solver:
+    """Damped least-squares IK over one limb chain, torso fixed at the base pose."""
+
+    def __init__(self, skeleton: Skeleton, base: np.ndarray):
+        self.sk = skeleton
+        self.base = base
+        self.parents = skeleton.parents
+        self.offsets = skeleton.offsets
+        self.lower, self.upper = skeleton.lower, skeleton.upper
+        self.p = skeleton.proportions
+
+    def world(self, angles: np.ndarray) -> np.ndarray:
+        return forward_kinematics(self.parents, self.offsets, angles[None])[0]
+
+    def effector(self, limb: str, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Effector point and its direction (stick axis tip-wards, or the foot's forward axis)."""
+        if limb in ("L", "R"):
+            g = world[self.sk.index(f"grip.{limb}")]
+            tip = transform_points(g, np.array([0.0, -self.p.stick_tip, 0.0]))
+            return tip, -g[:3, 1]
+        side = "L" if limb == "LF" else "R"
+        toe = world[self.sk.index(f"toe.{side}")]
+        ankle = world[self.sk.index(f"ankle.{side}")]
+        d = toe[:3, 3] - ankle[:3, 3]
+        return toe[:3, 3].copy(), d / np.linalg.norm(d)
+
+    def solve(self, limb: str, target: np.ndarray, direction: np.ndarray, start: np.ndarray,
+              reference: np.ndarray, weights: np.ndarray, dir_weight: float = 2.0) -> Pose:
+        chain = [self.sk.index(n) for n in chain_of(limb)]
+        lo, hi = self.lower[chain].ravel(), self.upper[chain].ravel()
+        free = hi > lo
+        x0 = np.clip(start[chain].ravel(), lo, hi)[free]
+        ref = reference[chain].ravel()[free]
+        w = np.repeat(weights, 3)[free]
+
+        def full(x):
+            a = self.base.copy()
+            flat = a[chain].ravel()
+            flat[free] = x
+            a[chain] = flat.reshape(len(chain), 3)
+            return a
+
+        def residual(x):
+            tip, d = self.effector(limb, self.world(full(x)))
+            return np.concatenate([(tip - target) * 1000.0, (d - direction) * dir_weight,
+                                   (x - ref) / 90.0 * w])
+
+        eps = 1e-6
+        best = None
+        for jitter in (0.0, 15.0, -15.0):
+            x_start = np.clip(x0 + jitter * (np.arange(x0.size) % 2 * 2 - 1) * (jitter != 0), lo[free] + eps,
+                              hi[free] - eps)
+            r = least_squares(residual, x_start, bounds=(lo[free], hi[free]), x_scale=10.0, xtol=1e-10,
+                              ftol=1e-10, max_nfev=400)
+            tip, _ = self.effector(limb, self.world(full(r.x)))
+            err = float(np.linalg.norm(tip - target))
+            if best is None or r.cost < best[0]:
+                best = (r.cost, r.x, err)
+            if err < 1e-4 and jitter == 0.0:
+                break
+        _, x, err = best
+        angles = full(x)[chain]
+        return Pose(angles=angles, error=err, jac_pinv=self._jac_pinv(limb, full(x), chain))
+
+    def _jac_pinv(self, limb: str, angles: np.ndarray, chain: list[int]) -> np.ndarray:
+        """Damped pseudo-inverse of d(effector)/d(chain angles), degrees per metre: (len*3, 3)."""
+        lo, hi = self.lower[chain].ravel(), self.upper[chain].ravel()
+        free = np.flatnonzero(hi > lo)
+        tip0, _ = self.effector(limb, self.world(angles))
+        J = np.zeros((3, len(chain) * 3))
+        for k in free:
+            a = angles.copy()
+            a[chain[k // 3], k % 3] += 0.01
+            tip, _ = self.effector(limb, self.world(a))
+            J[:, k] = (tip - tip0) / 0.01
+        # weighted minimum-norm inverse: the clavicle and shoulder move least, the wrist most
+        cost = np.repeat(np.array([4.0, 1.5, 1.0, 0.7] if limb in ("L", "R") else [1.5, 1.0, 0.7]), 3)
+        Winv = np.diag(1.0 / cost[: len(chain) * 3])
+        return Winv @ J.T @ np.linalg.inv(J @ Winv @ J.T + 1e-9 * np.eye(3))
+
+
+def _stick_direction(kit: Kit, event_type: str, shoulder: np.ndarray, extra_up: float = 0.0) -> np.ndarray:
+    """Desired stick axis (towards the tip): along the surface away from the shoulder, tilted into it."""
+    hit, n = kit.hit_point(event_type), kit.hit_normal(event_type)
+    v = hit - shoulder
+    h = v - np.dot(v, n) * n
+    h /= np.linalg.norm(h)
+    a = math.radians(kit.stick_angle(event_type) - extra_up)
+    return math.cos(a) * h - math.sin(a) * n
+
+
+def _footboard_point(kit: Kit, pedal_name: str, board_deg: float, lift: float = 0.0) -> np.ndarray:
+    return kit.footboard_point(pedal_name, board_deg, lift)
+
+
+def solve_library(kit: Kit, proportions: Proportions | None = None,
+                  stroke_height: float = STROKE_HEIGHT) -> PoseLibrary:
+    """Solve every DOWN/UP pose a kit needs, plus head look-at poses and idle poses."""
+    throne = kit.spec.throne
+    root = (throne.position[0], throne.height + 0.09, throne.position[1])
+    sk = build_skeleton(root, proportions)
+    base = base_angles(sk)
+    solver = Solver(sk, base)
+    lib = PoseLibrary(skeleton=sk, base=base)
+    world0 = solver.world(base)
+    arm_w = np.array([1.5, 1.0, 0.4, 0.15])      # clavicle, shoulder, elbow, wrist: cost of moving
+    up_w = np.array([6.0, 3.0, 1.0, 0.08])        # UP: wrist-led
+    for t, ev in kit.events.items():
+        for limb in ev.limbs:
+            if limb in ("L", "R"):
+                shoulder = world0[sk.index(f"shoulder.{limb}"), :3, 3]
+                target = kit.hit_point(t)
+                d = _stick_direction(kit, t, shoulder)
+                down = solver.solve(limb, target, d, base, base, arm_w)
+                up_start = base.copy()
+                up_start[lib.chain_indices(limb)] = down.angles
+                up_target = target + kit.hit_normal(t) * stroke_height
+                d_up = _stick_direction(kit, t, shoulder, extra_up=UP_EXTRA_ANGLE)
+                up = solver.solve(limb, up_target, d_up, up_start, up_start, up_w, dir_weight=0.6)
+            else:
+                found = _pedal_of(kit, t, limb)
+                if found is None:
+                    continue
+                pedal_name, _ = found
+                board_dir = rotation_x(FOOTBOARD_DOWN_DEG) @ np.array([0.0, -0.35, -1.0])
+                board_dir /= np.linalg.norm(board_dir)
+                leg_w = np.array([1.0, 0.5, 0.2])
+                down = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_DOWN_DEG), board_dir,
+                                    base, base, leg_w, dir_weight=1.0)
+                start = base.copy()
+                start[lib.chain_indices(limb)] = down.angles
+                up = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_UP_DEG, FOOT_LIFT),
+                                  board_dir, start, start, leg_w, dir_weight=1.0)
+            lib.down[(limb, t)] = down
+            lib.up[(limb, t)] = up
+        lib.head[t] = look_at_angles(sk, base, world0, kit.hit_point(t))
+    _set_idle(lib)
+    return lib
+
+
+def _set_idle(lib: PoseLibrary) -> None:
+    """Idle poses: hands hover over the snare, the right foot rests on the kick pedal, the left foot
+    holds the hi-hat closed."""
+    for limb in ("L", "R", "LF", "RF"):
+        lib.idle[limb] = lib.base[lib.chain_indices(limb)].copy()
+    for limb in ("L", "R"):
+        if (limb, "SNARE") in lib.up:
+            lib.idle[limb] = 0.5 * (lib.up[(limb, "SNARE")].angles + lib.down[(limb, "SNARE")].angles)
+    for (limb, t), pose in lib.down.items():
+        if limb == "RF":
+            lib.idle[limb] = lib.up[(limb, t)].angles.copy()
+        elif limb == "LF":
+            lib.idle[limb] = pose.angles.copy()
+
+
+def _pedal_of(kit: Kit, event_type: str, limb: str):
+    piece = kit.events[event_type].piece
+    for name, pedal in kit.spec.pedals.items():
+        if pedal.foot == limb and (pedal.piece == piece or event_type in ("BASS", "HIHATPEDAL")):
+            if pedal.piece == piece:
+                return name, pedal
+    return kit.pedal_for(limb)
+
+
+def look_at_angles(sk: Skeleton, base: np.ndarray, world: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(2, 3) neck and head angles that turn the face (local -Z) towards ``point``."""
+    head = world[sk.index("head"), :3, 3] + np.array([0.0, 0.09, -0.06])   # the eyes
+    d = point - head
+    yaw = math.degrees(math.atan2(-d[0], -d[2]))
+    pitch = math.degrees(math.atan2(d[1], math.hypot(d[0], d[2])))
+    neck = base[sk.index("neck")] + np.array([0.4 * pitch + 6.0, 0.0, 0.4 * yaw])
+    hd = base[sk.index("head")] + np.array([0.6 * pitch + 8.0, 0.0, 0.6 * yaw])
+    out = np.stack([neck, hd])
+    lo = np.stack([sk.lower[sk.index("neck")], sk.lower[sk.index("head")]])
+    hi = np.stack([sk.upper[sk.index("neck")], sk.upper[sk.index("head")]])
+    return np.clip(out, lo, hi)
+
+
+# ---- the pose library on disk: poses/<kit>.<profile>.toml (readable, degrees per joint) ----------------
+
+POSES_DIR = Path(__file__).resolve().parents[2] / "poses"
+SOLVER_VERSION = "1"
+
+
+def library_key(kit: Kit, proportions: Proportions, stroke_height: float) -> str:
+    """Hash of everything a solve depends on: kit geometry and events, body, stroke height, solver."""
+    h = hashlib.sha256()
+    h.update(kit.spec.model_dump_json(include={"pieces", "events", "pedals", "throne"}).encode())
+    h.update(repr((proportions, stroke_height, SOLVER_VERSION)).encode())
+    return h.hexdigest()[:16]
+
+
+def save_library(lib: PoseLibrary, kit: Kit, path: Path, key: str) -> None:
+    sk = lib.skeleton
+    doc: dict = {"kit": kit.name, "key": key,
+                 "note": "solved by `mvrender poses solve`; angles in degrees (rx, rz, ry) per joint"}
+    for name, table in (("down", lib.down), ("up", lib.up)):
+        doc[name] = {}
+        for (limb, t), pose in sorted(table.items()):
+            chain = chain_of(limb)
+            doc[name][f"{limb}.{t}"] = {
+                "error_mm": round(pose.error * 1000.0, 4),
+                **{j: [round(float(x), 5) for x in pose.angles[k]] for k, j in enumerate(chain)},
+            }
+    doc["head"] = {t: {"neck": [round(float(x), 4) for x in a[0]], "head": [round(float(x), 4) for x in a[1]]}
+                   for t, a in sorted(lib.head.items())}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_bytes(tomli_w.dumps(doc).encode())
+    tmp.replace(path)
+    del sk
+
+
+def load_library(kit: Kit, path: Path, key: str, proportions: Proportions | None,
+                 stroke_height: float) -> PoseLibrary | None:
+    """The stored library if it was solved for exactly these inputs, else None."""
+    if not path.exists():
+        return None
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError):
+        return None
+    if doc.get("key") != key:
+        return None
+    throne = kit.spec.throne
+    sk = build_skeleton((throne.position[0], throne.height + 0.09, throne.position[1]), proportions)
+    base = base_angles(sk)
+    lib = PoseLibrary(skeleton=sk, base=base)
+    solver = Solver(sk, base)
+    try:
+        for name, table in (("down", lib.down), ("up", lib.up)):
+            for k, entry in doc[name].items():
+                limb, t = k.split(".", 1)
+                chain = chain_of(limb)
+                angles = np.array([entry[j] for j in chain], dtype=np.float64)
+                pose = Pose(angles=angles, error=entry["error_mm"] / 1000.0)
+                if name == "down":
+                    full = base.copy()
+                    full[[sk.index(j) for j in chain]] = angles
+                    pose.jac_pinv = solver._jac_pinv(limb, full, [sk.index(j) for j in chain])
+                table[(limb, t)] = pose
+        for t, entry in doc["head"].items():
+            lib.head[t] = np.array([entry["neck"], entry["head"]], dtype=np.float64)
+    except (KeyError, ValueError, TypeError):
+        return None
+    _set_idle(lib)
+    return lib
+
+
+def pose_library(kit: Kit, profile: str = "default", proportions: Proportions | None = None,
+                 stroke_height: float = STROKE_HEIGHT, directory: Path | None = None) -> PoseLibrary:
+    """Load the cached pose library for (kit, profile), solving and caching it when missing or stale."""
+    proportions = proportions or Proportions()
+    key = library_key(kit, proportions, stroke_height)
+    path = (directory or POSES_DIR) / f"{kit.name}.{profile}.toml"
+    lib = load_library(kit, path, key, proportions, stroke_height)
+    if lib is None:
+        lib = solve_library(kit, proportions, stroke_height)
+        try:
+            save_library(lib, kit, path, key)
+        except OSError:
+            pass  # a read-only checkout still renders; it just solves again next time
+    return lib

@@ -1,0 +1,60 @@
+"""Secondary motion: cymbal vibration, pedals and hi-hat, head follow and the nod on the beat."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mvrender.animation.strokes import sample_smooth, scalar_track
+
+
+def cymbal_angles(hit_times: np.ndarray, velocities: np.ndarray, t: np.ndarray,
+                  eta: float, alpha_max_deg: float, beta: float) -> np.ndarray:
+    """Vibration angle(t) = η^(t−t₀) · α_max · vel · sin(β (t−t₀)) of the most recent hit (fig. 9).
+
+    A new hit overrides what is left of the previous vibration. Degrees, (T,).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if len(hit_times) == 0:
+        return np.zeros_like(t)
+    k = np.searchsorted(hit_times, t, side="right") - 1
+    valid = k >= 0
+    dt = np.where(valid, t - hit_times[np.maximum(k, 0)], 0.0)
+    amp = np.where(valid, velocities[np.maximum(k, 0)], 0.0) * alpha_max_deg
+    return np.where(valid, eta**dt * amp * np.sin(beta * dt), 0.0)
+
+
+def beat_nod(beats: np.ndarray, strengths: np.ndarray, t: np.ndarray, amplitude_deg: float = 7.0,
+             lead: float = 0.02) -> np.ndarray:
+    """Neck pitch offsets (T,) degrees: the head dips onto each beat and comes back up.
+
+    Each beat is a smooth dip centred slightly before the beat (the head arrives with the sound).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if len(beats) == 0:
+        return np.zeros_like(t)
+    out = np.zeros_like(t)
+    k = np.searchsorted(beats, t)
+    for off in (-1, 0):
+        kk = np.clip(k + off, 0, len(beats) - 1)
+        d = t - (beats[kk] - lead)
+        period = np.diff(beats).mean() if len(beats) > 1 else 0.5
+        sigma = max(0.06, 0.22 * period)
+        out = np.minimum(out, -amplitude_deg * strengths[kk] * np.exp(-0.5 * (d / sigma) ** 2))
+    return out
+
+
+def head_follow(event_times: np.ndarray, head_poses: np.ndarray, rest: np.ndarray, t: np.ndarray,
+                tau: float = 0.12) -> np.ndarray:
+    """Head/neck angles (T, 2, 3) that look at each piece just before it is hit, smoothed.
+
+    event_times : (N,) hand events (sorted); head_poses : (N, 2, 3) look-at poses per event.
+    The gaze arrives ~tau before contact and moves between pieces along smoothstep curves.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if len(event_times) == 0:
+        return np.repeat(rest[None], len(t), axis=0)
+    keys_t = np.concatenate([[event_times[0] - 1.0], event_times - tau])
+    keys_v = np.concatenate([rest[None], head_poses])
+    keys_t, keys_v = scalar_track(keys_t, keys_v.reshape(len(keys_v), -1))
+    flat = np.stack([sample_smooth(keys_t, keys_v[:, c], t) for c in range(keys_v.shape[1])], -1)
+    return flat.reshape(len(t), 2, 3)

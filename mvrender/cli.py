@@ -1,0 +1,239 @@
+"""`mvrender …`: the user's interface. Bad input → one line on stderr, exit 2; no partial output."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from mvrender.errors import MvrenderError
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO_DIR = REPO / "demo"
+
+
+def _frames_arg(text: str) -> tuple[int, int | None]:
+    try:
+        a, _, b = text.partition(":")
+        start = int(a) if a else 0
+        stop = int(b) if b else None
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A:B frame numbers, got {text!r}") from None
+    if start < 0 or (stop is not None and stop <= start):
+        raise argparse.ArgumentTypeError(f"expected 0 <= A < B, got {text!r}")
+    return start, stop
+
+
+def _common_midi(p: argparse.ArgumentParser) -> None:
+    p.add_argument("midi", type=Path, help="the drum part: a Standard MIDI File")
+    p.add_argument("--kit", default="rock", help="kit name in kits/ or a kit .toml (default rock)")
+    p.add_argument("--hands", default="optimal", choices=("simple", "pairwise", "optimal"),
+                   help="limb assignment algorithm (default optimal)")
+    p.add_argument("--drum-channel", type=int, default=None, metavar="N", help="1-based channel (default 10)")
+    p.add_argument("--track", default=None, help="track name or 0-based index")
+    p.add_argument("--sequence", type=int, default=None, help="SMF type 2: which sequence")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="mvrender", description="Drum MIDI + audio → path-traced drummer video")
+    ap.add_argument("--version", action="version", version=f"mvrender {__import__('mvrender').__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render the video of a drum part")
+    _common_midi(r)
+    r.add_argument("--audio", type=Path, default=None, help="the song's audio (WAV/FLAC/MP3/OGG/M4A)")
+    r.add_argument("--no-audio", action="store_true", help="a silent video (default: synthesise the drums)")
+    r.add_argument("--audio-offset", type=float, default=0.0, metavar="SECONDS",
+                   help="shift the audio against the MIDI (positive: audio starts later)")
+    r.add_argument("--config", default="preview", help="render preset in configs/ or a .toml (default preview)")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key, e.g. --set camera.fov=35 (repeatable)")
+    r.add_argument("-o", "--output", type=Path, default=None, help="output MP4 (default out/<song>.mp4)")
+    r.add_argument("--frames", type=_frames_arg, default=None, metavar="A:B", help="render frames A..B-1 only")
+    r.add_argument("--workers", type=int, default=1, help="render processes (default 1)")
+    r.add_argument("--executor", default="local", choices=("local",), help="where frames render")
+    r.add_argument("--work-dir", type=Path, default=None, help="frames and manifest (default out/<name>.frames)")
+    r.add_argument("--resume", action="store_true", default=True,
+                   help="skip frames already rendered for the same inputs (the default)")
+    r.add_argument("--force", action="store_true", help="overwrite the output and start the frames over")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    m = sub.add_parser("motion", help="the animation stage only: write the Motion .npz")
+    _common_midi(m)
+    g = m.add_mutually_exclusive_group()
+    g.add_argument("--fps", type=float, default=60.0)
+    g.add_argument("--times", type=Path, default=None, help="sample at these seconds (one per line)")
+    m.add_argument("-o", "--output", type=Path, required=True)
+
+    c = sub.add_parser("check", help="what was read: events per type and limb, dropped notes, warnings")
+    _common_midi(c)
+    c.add_argument("--json", action="store_true", help="machine-readable output")
+
+    s = sub.add_parser("still", help="render one frame, for config tweaks")
+    _common_midi(s)
+    s.add_argument("--time", type=float, required=True, help="seconds into the song")
+    s.add_argument("--config", default="preview")
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    s.add_argument("-o", "--output", type=Path, required=True, help=".png or .exr")
+
+    d = sub.add_parser("demo", help="render the bundled demo song to out/demo.mp4")
+    d.add_argument("--config", default="preview")
+    d.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    d.add_argument("-o", "--output", type=Path, default=Path("out/demo.mp4"))
+    d.add_argument("--force", action="store_true", default=True, help=argparse.SUPPRESS)
+    d.add_argument("--quiet", action="store_true")
+
+    p = sub.add_parser("poses", help="the pose library")
+    psub = p.add_subparsers(dest="poses_command", required=True)
+    ps = psub.add_parser("solve", help="solve UP/DOWN poses by IK → poses/<kit>.<profile>.toml")
+    ps.add_argument("--kit", default="rock")
+    ps.add_argument("--profile", default="default")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    warnings.simplefilter("default", RuntimeWarning)
+    warnings.formatwarning = lambda msg, *a, **k: f"warning: {msg}\n"
+    try:
+        return COMMANDS[args.command](args)
+    except MvrenderError as exc:
+        print(f"mvrender: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("mvrender: interrupted; finished frames are kept, run the same command to resume",
+              file=sys.stderr)
+        return 130
+
+
+def _reading(args):
+    from mvrender.animation.kit import load_kit
+    from mvrender.animation.perform import read_performance
+
+    kit = load_kit(args.kit)
+    reading = read_performance(args.midi, kit, args.hands, drum_channel=args.drum_channel, track=args.track,
+                               sequence=args.sequence)
+    return kit, reading
+
+
+def cmd_motion(args) -> int:
+    from mvrender.animation.perform import animate, frame_times
+    from mvrender.errors import MvrenderError as E
+
+    kit, reading = _reading(args)
+    if args.times is not None:
+        try:
+            times = np.loadtxt(args.times, dtype=np.float64, ndmin=1)
+        except (OSError, ValueError) as exc:
+            raise E(f"expected one time in seconds per line ({exc})", path=args.times) from None
+        if times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < 0):
+            raise E("times must be finite seconds >= 0, at least one", path=args.times)
+    else:
+        times = frame_times(reading.performance.duration_s, args.fps)
+    motion = animate(reading, kit, times)
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    motion.save(args.output)
+    print(f"{args.output}: {len(times)} samples, {len(motion.joint_names)} joints, {len(motion.part_names)} parts,"
+          f" {len(motion.site_names)} sites, {len(motion.events)} events")
+    return 0
+
+
+def check_report(kit, reading) -> dict:
+    midi, asg, perf = reading.midi, reading.assignment, reading.performance
+    per_type: dict[str, int] = {}
+    per_limb: dict[str, int] = {}
+    for e, limb in zip(perf.events, perf.limbs):
+        per_type[e.type] = per_type.get(e.type, 0) + 1
+        per_limb[limb] = per_limb.get(limb, 0) + 1
+    return {
+        "file": str(midi.path), "kit": kit.name, "duration_s": round(midi.duration_s, 3),
+        "tempo_changes": len(midi.tempo_changes),
+        "first_bpm": round(midi.tempo_changes[0][1], 2) if midi.tempo_changes else None,
+        "time_signatures": [f"{n}/{d}@{t:.2f}s" for t, n, d in midi.time_signatures],
+        "drum_channel": midi.drum_channel, "track": midi.track, "note_map": midi.note_map_name,
+        "events_read": len(midi.events), "events_played": len(perf.events),
+        "per_type": dict(sorted(per_type.items())), "per_limb": dict(sorted(per_limb.items())),
+        "dropped": [{"index": i, "reason": r} for i, r in asg.dropped],
+        "unmapped_notes": {str(k): v for k, v in sorted(midi.unmapped.items())},
+        "doubles_removed": midi.doubles_removed, "warnings": list(midi.warnings),
+    }
+
+
+def cmd_check(args) -> int:
+    kit, reading = _reading(args)
+    rep = check_report(kit, reading)
+    if args.json:
+        print(json.dumps(rep, indent=1))
+        return 0
+    print(f"{rep['file']}: {rep['duration_s']} s, kit {rep['kit']}, channel {rep['drum_channel']},"
+          f" note map {rep['note_map']}")
+    print(f"tempo: {rep['tempo_changes']} change(s), starting at {rep['first_bpm']} bpm;"
+          f" meter {', '.join(rep['time_signatures'])}")
+    print(f"events: {rep['events_read']} read, {rep['events_played']} played,"
+          f" {len(rep['dropped'])} dropped, {rep['doubles_removed']} doubles removed")
+    print("per type: " + ", ".join(f"{k} {v}" for k, v in rep["per_type"].items()))
+    print("per limb: " + ", ".join(f"{k} {v}" for k, v in rep["per_limb"].items()))
+    for d in rep["dropped"]:
+        print(f"dropped: {d['reason']}")
+    if rep["unmapped_notes"]:
+        print("unmapped notes: " + ", ".join(f"{k}×{v}" for k, v in rep["unmapped_notes"].items()))
+    for w in rep["warnings"]:
+        print(f"warning: {w}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from mvrender.video.render import render_song
+
+    render_song(midi=args.midi, audio=args.audio, no_audio=args.no_audio, audio_offset=args.audio_offset,
+                kit_name=args.kit, hands=args.hands, config=args.config, overrides=args.overrides,
+                output=args.output, frames=args.frames, work_dir=args.work_dir, force=args.force,
+                quiet=args.quiet, drum_channel=args.drum_channel, track=args.track, sequence=args.sequence)
+    return 0
+
+
+def cmd_still(args) -> int:
+    from mvrender.video.render import render_still
+
+    render_still(midi=args.midi, time_s=args.time, kit_name=args.kit, hands=args.hands, config=args.config,
+                 overrides=args.overrides, output=args.output, drum_channel=args.drum_channel,
+                 track=args.track, sequence=args.sequence)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from mvrender.demo_song import make_demo_assets
+    from mvrender.video.render import render_song
+
+    midi, wav = DEMO_DIR / "demo.mid", DEMO_DIR / "demo.wav"
+    if not (midi.exists() and wav.exists()):
+        make_demo_assets(DEMO_DIR)
+    out = render_song(midi=midi, audio=wav, no_audio=False, audio_offset=0.0, kit_name="rock", hands="optimal",
+                      config=args.config, overrides=args.overrides, output=args.output, frames=None,
+                      work_dir=None, force=True, quiet=args.quiet)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_poses(args) -> int:
+    from mvrender.animation.kit import load_kit
+    from mvrender.animation.poses import POSES_DIR, library_key, save_library, solve_library
+    from mvrender.animation.skeleton import Proportions
+
+    kit = load_kit(args.kit)
+    lib = solve_library(kit)
+    path = POSES_DIR / f"{kit.name}.{args.profile}.toml"
+    from mvrender.animation.poses import STROKE_HEIGHT
+
+    save_library(lib, kit, path, library_key(kit, Proportions(), STROKE_HEIGHT))
+    worst = max(p.error for p in lib.down.values())
+    print(f"{path}: {len(lib.down)} DOWN + {len(lib.up)} UP poses, worst contact error {worst * 1000:.3f} mm")
+    return 0
+
+
+COMMANDS = {"render": cmd_render, "motion": cmd_motion, "check": cmd_check, "still": cmd_still,
+            "demo": cmd_demo, "poses": cmd_poses}

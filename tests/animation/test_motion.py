@@ -1,0 +1,105 @@
+"""The Motion contract and contact accuracy: every played event, across the whole corpus."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mvrender.animation.kit import load_kit
+from mvrender.animation.perform import animate, frame_times, read_performance
+from mvrender.animation.poses import pose_library
+from mvrender.errors import MvrenderError
+
+CORPUS = Path(__file__).resolve().parents[2].parent / "shared" / "corpus"
+FILES = sorted(CORPUS.glob("**/*.mid")) if CORPUS.exists() else []
+CONTACT_TOLERANCE = 5e-3   # metres (the product's promise; the goal is 2 mm)
+
+
+@pytest.fixture(scope="module")
+def kit():
+    return load_kit("rock")
+
+
+@pytest.fixture(scope="module")
+def lib(kit):
+    return pose_library(kit)
+
+
+def effector_site(event_type: str, limb: str) -> str:
+    if limb in ("L", "R"):
+        return f"stick_tip.{limb}"
+    side = "R" if limb == "RF" else "L"
+    return f"beater.{side}" if event_type == "BASS" else f"foot.{side}"
+
+
+def contact_errors(motion) -> np.ndarray:
+    names = list(motion.site_names)
+    errs = []
+    for i, ev in enumerate(motion.events):
+        tip = motion.site_world[i, names.index(effector_site(ev["type"], ev["limb"]))]
+        hit = motion.site_world[i, names.index(f"hit.{ev['type']}")]
+        errs.append(np.linalg.norm(tip - hit))
+    return np.array(errs)
+
+
+@pytest.mark.parametrize("path", FILES, ids=[p.name for p in FILES])
+def test_corpus_contacts(path, kit, lib):
+    try:
+        reading = read_performance(path, kit, "optimal")
+    except MvrenderError as exc:
+        assert "\n" not in str(exc) and path.name in str(exc)
+        return
+    perf = reading.performance
+    assert len(perf.events) > 0
+    assert not [d for d in reading.assignment.dropped if "simultaneous" not in d[1] and "hand notes" not in d[1]]
+    times = np.array([e.time_s for e in perf.events])
+    motion = animate(reading, kit, times, lib)
+    errs = contact_errors(motion)
+    assert errs.max() < CONTACT_TOLERANCE, f"worst contact {errs.max() * 1000:.2f} mm"
+
+
+def test_motion_contract_shapes(kit, lib, tmp_path):
+    path = CORPUS / "real_drums" / "gmd_drummer1_session1_53_jazz_125_fill_4-4.mid"
+    if not path.exists():
+        pytest.skip("corpus missing")
+    reading = read_performance(path, kit)
+    times = frame_times(reading.performance.duration_s, 30.0)
+    m = animate(reading, kit, times, lib)
+    F = len(times)
+    assert m.joint_world.shape == (F, len(m.joint_names), 4, 4) and m.joint_world.dtype == np.float32
+    assert m.part_world.shape == (F, len(m.part_names), 4, 4) and m.part_world.dtype == np.float32
+    assert m.site_world.shape == (F, len(m.site_names), 3)
+    for s in ("stick_tip.L", "stick_tip.R", "foot.L", "foot.R", "beater.R"):
+        assert s in m.site_names
+    for t in kit.events:
+        assert f"hit.{t}" in m.site_names
+    assert set(m.events.dtype.names) == {"time_s", "type", "limb", "velocity"}
+    assert np.all(np.diff(m.events["time_s"]) >= 0)
+    m.save(tmp_path / "m.npz")
+    back = type(m).load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(back.joint_world, m.joint_world)
+    assert list(back.site_names) == list(m.site_names)
+
+
+def test_cymbal_swings_after_hit_and_hihat_closes_under_left_foot(kit, lib, tmp_path):
+    import mido
+
+    mid = mido.MidiFile(ticks_per_beat=480)
+    tr = mido.MidiTrack()
+    mid.tracks.append(tr)
+    notes = [(0, 49, 120), (480, 46, 100), (960, 44, 90), (1440, 42, 90)]  # crash, open hat, pedal, closed
+    now = 0
+    for tick, note, vel in notes:
+        tr.append(mido.Message("note_on", channel=9, note=note, velocity=vel, time=tick - now))
+        tr.append(mido.Message("note_off", channel=9, note=note, velocity=0, time=10))
+        now = tick + 10
+    p = tmp_path / "x.mid"
+    mid.save(p)
+    reading = read_performance(p, kit)
+    t = np.array([0.0, 0.06, 0.5, 1.0, 1.5])
+    m = animate(reading, kit, t, lib)
+    crash = m.part("cymbal.crash")
+    assert np.allclose(crash[0], crash[0]) and not np.allclose(crash[1][:3, :3], crash[0][:3, :3], atol=1e-4)
+    top_y = m.part("hihat.top")[:, 1, 3]
+    assert top_y[2] > top_y[3] + 0.01     # open at the open hit, closed under the pedal
+    assert top_y[4] == pytest.approx(top_y[3], abs=1e-4)
