@@ -80,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     s.add_argument("-o", "--output", type=Path, required=True, help=".png or .exr")
 
+    cp = sub.add_parser("compare", help="regression metric (relative MSE) between two renders + diff image")
+    cp.add_argument("a", type=Path)
+    cp.add_argument("b", type=Path, help="the reference")
+    cp.add_argument("--diff", type=Path, default=None, help="write a false-colour difference image (.png)")
+    cp.add_argument("--tolerance", type=float, default=None, help="exit 1 when relMSE exceeds this")
+
     d = sub.add_parser("demo", help="render the bundled demo song to out/demo.mp4")
     d.add_argument("--config", default="preview")
     d.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -235,5 +241,16 @@ def cmd_poses(args) -> int:
     return 0
 
 
-COMMANDS = {"render": cmd_render, "motion": cmd_motion, "check": cmd_check, "still": cmd_still,
+def cmd_compare(args) -> int:
+    from mvrender.video.compare import compare_files
+
+    value = compare_files(args.a, args.b, args.diff)
+    verdict = ""
+    if args.tolerance is not None:
+        verdict = " (within tolerance)" if value <= args.tolerance else f" (exceeds tolerance {args.tolerance:g})"
+    print(f"relMSE {value:.6g}{verdict}")
+    return 1 if args.tolerance is not None and value > args.tolerance else 0
+
+
+COMMANDS = {"compare": cmd_compare, "render": cmd_render, "motion": cmd_motion, "check": cmd_check, "still": cmd_still,
             "demo": cmd_demo, "poses": cmd_poses}
