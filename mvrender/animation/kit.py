@@ -169,6 +169,7 @@ class Kit:
         self.pieces = spec.pieces
         self.events = spec.events
         self.aliases = spec.aliases
+        self._hits: dict[str, np.ndarray] = {}
         self._check(note_map, td11)
 
     # ---- validation across tables -------------------------------------------------------------
@@ -327,8 +328,10 @@ class Kit:
 
     def hit_point(self, event_type: str) -> np.ndarray:
         """(3,) world hit point of an event type, rest kit, metres."""
-        m = self.piece_world(self.events[event_type].piece)
-        return m[:3, :3] @ self.hit_local(event_type) + m[:3, 3]
+        if event_type not in self._hits:
+            m = self.piece_world(self.events[event_type].piece)
+            self._hits[event_type] = m[:3, :3] @ self.hit_local(event_type) + m[:3, 3]
+        return self._hits[event_type].copy()
 
     def hit_normal(self, event_type: str) -> np.ndarray:
         return self.piece_rotation(self.events[event_type].piece)[:, 1].copy()

@@ -38,6 +38,7 @@ SMPTE_FPS = {-24: 24.0, -25: 25.0, -29: 30000 / 1001, -30: 30.0}
 TD11_ONLY_NOTES = frozenset({22, 26})            # hi-hat edge notes only the Roland TD-11 sends
 GM_DRUM_CHANNEL = 9                              # 0-based (channel 10)
 MAX_DURATION_S = 24 * 3600.0                     # longer means corrupt delta times
+_DATA_BYTES = {0x8: 2, 0x9: 2, 0xA: 2, 0xB: 2, 0xC: 1, 0xD: 1, 0xE: 2}   # channel message data sizes
 _TYPE_RE = re.compile(r"[A-Z][A-Z0-9_]*")
 
 
@@ -274,16 +275,16 @@ def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: s
                 elif status is None:
                     raise MidiError(f"data byte 0x{byte:02X} at byte {pos} with no running status "
                                     f"(track {index})", path=path)
-                size = SPEC_BY_STATUS[status]["length"] - 1
+                size = _DATA_BYTES[status >> 4]
                 body, pos = take(pos, size), pos + size
                 if any(b >= 0x80 for b in body):
                     raise MidiError(f"status byte inside a channel message at byte {start} (track {index})",
                                     path=path)
-                msg = mido.Message.from_bytes([status, *body])
-                if msg.type == "note_on" and msg.velocity > 0:
-                    tr.notes.append((key, msg.channel, msg.note, msg.velocity))
-                elif msg.type == "control_change" and msg.control == 4:
-                    tr.cc4.append((key, msg.channel, msg.value))
+                kind = status & 0xF0   # decoded by hand: mido's Message objects cost 8 µs each here
+                if kind == 0x90 and body[1] > 0:
+                    tr.notes.append((key, status & 0x0F, body[0], body[1]))
+                elif kind == 0xB0 and body[0] == 4:
+                    tr.cc4.append((key, status & 0x0F, body[1]))
         except IndexError:
             if not cut:
                 raise MidiError(f"event at byte {start} runs past the end of track {index}'s chunk "
@@ -425,15 +426,20 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
         log("notes 22/26 (hi-hat edge) found: using the Roland TD-11 / Groove MIDI note map")
     unmapped = Counter(h[2] for h in hits if h[2] not in table)
     hits = [h for h in hits if h[2] in table]
-    events = sorted((DrumEvent(seconds(k[0]), table[n], v / 127, n, f"track {k[1]} ch {c + 1}")
-                     for k, c, n, v in hits), key=lambda e: (e.time_s, e.note))
+    ticks = np.array([k[0] for k, _, _, _ in hits], dtype=np.float64)
+    secs = (ticks * tick_s if smpte else np.asarray(tmap.q_to_s(ticks / division), dtype=np.float64)).tolist()
+    events = sorted((DrumEvent(secs[i], table[n], v / 127, n, f"track {k[1]} ch {c + 1}")
+                     for i, (k, c, n, v) in enumerate(hits)), key=lambda e: (e.time_s, e.note))
     if doubles:
         log(f"removed {doubles} double events (same channel, time, note and velocity)")
     if unmapped:
         listed = ", ".join(f"{n}x{c}" for n, c in sorted(unmapped.items()))
         log(f"{sum(unmapped.values())} note-ons not in the {name} note map were skipped (note x count: {listed})")
 
-    pedal = [(seconds(k[0]), 1.0 - v / 127) for k, c, v in _merged(chosen, "cc4") if is_drum(k, c)]
+    cc = [(k[0], v) for k, c, v in _merged(chosen, "cc4") if is_drum(k, c)]
+    cc_ticks = np.array([t for t, _ in cc], dtype=np.float64)
+    cc_secs = cc_ticks * tick_s if smpte else np.asarray(tmap.q_to_s(cc_ticks / division), dtype=np.float64)
+    pedal = np.stack([cc_secs, 1.0 - np.array([v for _, v in cc], dtype=np.float64) / 127], -1) if cc else []
     duration = max([seconds(max(t.end_tick for t in chosen))] + [e.time_s for e in events])
     if duration > MAX_DURATION_S:
         raise MidiError(f"the song would last {duration / 3600:.0f} hours (corrupt delta times?)", path=path)

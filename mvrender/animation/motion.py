@@ -211,7 +211,7 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         angles[:, sk.index("head")] = hn[:, 1]
     angles[:, sk.index("neck"), 0] += beat_nod(perf.beats, perf.beat_strength, times)
 
-    joint_world = forward_kinematics(sk.parents, sk.offsets, angles)
+    joint_world = forward_kinematics(sk.parents, sk.offsets, angles, dtype=np.float32)
 
     # -- pedals follow the feet ------------------------------------------------------------------------
     for pname, pedal in kit.spec.pedals.items():
@@ -294,11 +294,15 @@ def _foot_level_track(perf: Performance, kit: Kit, lib: PoseLibrary, limb: str, 
         else:
             event_keys += [(e.time_s - 0.03, 0.0), (e.time_s, 0.0), (e.time_s + 0.03, 0.0)]
     if len(perf.hihat_pedal):
-        ev_t = np.array([k[0] for k in event_keys]) if event_keys else np.zeros(0)
-        for t, openness in perf.hihat_pedal:
-            if len(ev_t) == 0 or np.min(np.abs(ev_t - t)) > 0.06:
-                keys_t.append(float(t))
-                keys_v.append(float(openness))
+        cc_t, cc_v = perf.hihat_pedal[:, 0], perf.hihat_pedal[:, 1]
+        ev_t = np.sort(np.array([k[0] for k in event_keys])) if event_keys else np.zeros(0)
+        if len(ev_t):  # CC4 shapes the pedal only away from the hi-hat strokes, which decide it there
+            k = np.clip(np.searchsorted(ev_t, cc_t), 1, len(ev_t) - 1) if len(ev_t) > 1 else np.zeros(len(cc_t), int)
+            near = np.minimum(np.abs(ev_t[k] - cc_t), np.abs(ev_t[np.maximum(k - 1, 0)] - cc_t))
+            keep = near > 0.06
+            cc_t, cc_v = cc_t[keep], cc_v[keep]
+        keys_t += cc_t.tolist()
+        keys_v += cc_v.tolist()
     for t, v in event_keys:
         keys_t.append(t)
         keys_v.append(v)

@@ -1,0 +1,63 @@
+"""Benchmark: the animation engine's cost against merely parsing the same MIDI file with mido.
+
+Prints, for the longest corpus file, the time to compute the Motion at 60 fps (read + limb assignment +
+strokes + FK + sites; the pose library is loaded from its cache and not counted) divided by the time
+mido takes to parse the file, measured side by side in one run (best of N each). Target: <= 2x.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import mido
+
+from mvrender.animation.kit import load_kit
+from mvrender.animation.perform import animate, frame_times, read_performance
+from mvrender.animation.poses import pose_library
+
+CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+
+
+def best(fn, n):
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main() -> int:
+    warnings.simplefilter("ignore")
+    files = sorted(CORPUS.glob("*/*.mid"), key=lambda p: -_duration(p))
+    path = Path(sys.argv[1]) if len(sys.argv) > 1 else files[0]
+    kit = load_kit("rock")
+    lib = pose_library(kit)
+
+    def engine():
+        reading = read_performance(path, kit, "optimal")
+        animate(reading, kit, frame_times(reading.performance.duration_s, 60.0), lib)
+
+    t_mido = best(lambda: mido.MidiFile(path), 5)
+    t_engine = best(engine, 3)
+    reading = read_performance(path, kit, "optimal")
+    n = len(frame_times(reading.performance.duration_s, 60.0))
+    print(f"file: {path.name} ({reading.performance.duration_s:.1f} s, {len(reading.performance.events)} events,"
+          f" {n} frames at 60 fps)")
+    print(f"mido parse: {t_mido * 1000:.1f} ms   motion: {t_engine * 1000:.1f} ms   ratio {t_engine / t_mido:.2f}x"
+          f" (target <= 2x)")
+    return 0
+
+
+def _duration(p: Path) -> float:
+    try:
+        return mido.MidiFile(p).length
+    except Exception:
+        return 0.0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
