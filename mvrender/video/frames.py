@@ -32,7 +32,8 @@ def sensor_dict(cfg: Config, camera: np.ndarray) -> dict:
         "to_world": mi.ScalarTransform4f(camera.tolist()),
         "sampler": {"type": r.sampler, "sample_count": r.spp, "seed": r.seed},
         "film": {"type": "hdrfilm", "width": r.width, "height": r.height, "pixel_format": "rgb",
-                 "rfilter": {"type": "gaussian"}},
+                 # a 1-pixel box keeps the noise independent per pixel, which the denoiser relies on
+                 "rfilter": {"type": "box" if r.denoise != "off" else "gaussian"}},
     }
 
 
