@@ -11,12 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import trimesh
 
 from mvrender.animation.kit import Kit
 from mvrender.animation.skeleton import Skeleton
 from mvrender.scene.materials import MATERIALS
-from mvrender.scene.meshes import MeshPart, body_meshes, kit_meshes, stick_meshes
+from mvrender.scene.meshes import MeshPart, body_meshes, kit_meshes, mesh_arrays, stick_meshes
 from mvrender.scene.stage import Stage, stage_meshes
 
 
@@ -38,13 +37,14 @@ class MovingGroup:
 
 @dataclass
 class SceneParts:
-    static: dict[str, trimesh.Trimesh] = field(default_factory=dict)    # mesh name → world mesh
+    static: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    """mesh name → (world vertices (V, 3), normals (V, 3), faces (F, 3))"""
     static_material: dict[str, str] = field(default_factory=dict)
     moving: dict[str, MovingGroup] = field(default_factory=dict)
 
     @property
     def triangle_count(self) -> int:
-        return int(sum(len(m.faces) for m in self.static.values())
+        return int(sum(len(m[2]) for m in self.static.values())
                    + sum(len(g.faces) for g in self.moving.values()))
 
 
@@ -58,33 +58,34 @@ def collect_parts(kit: Kit, skeleton: Skeleton, stage: Stage, detail: float = 1.
     pieces: list[MeshPart] = (kit_meshes(kit, detail) + body_meshes(skeleton, detail)
                               + stick_meshes(skeleton.proportions, detail) + stage_meshes(stage))
     out = SceneParts()
-    static: dict[str, list[trimesh.Trimesh]] = {}
-    moving: dict[str, list[MeshPart]] = {}
+    static: dict[str, list[tuple]] = {}
+    moving: dict[str, list[tuple[MeshPart, tuple]]] = {}
     for p in pieces:
         if p.material not in MATERIALS:
             raise KeyError(f"mesh {p.name!r} uses unknown material {p.material!r}")
+        arrays = mesh_arrays(p.mesh)   # crease-aware normals: crisp caps, smooth curves
         if p.attach is None:
-            static.setdefault(p.material, []).append(p.mesh)
+            static.setdefault(p.material, []).append(arrays)
         else:
-            moving.setdefault(p.material, []).append(p)
-    for mat, meshes in static.items():
+            moving.setdefault(p.material, []).append((p, arrays))
+    for mat, arrays in static.items():
         name = f"static_{_safe(mat)}"
-        out.static[name] = trimesh.util.concatenate(meshes)
+        out.static[name] = _concat(arrays)
         out.static_material[name] = mat
-    for mat, parts in moving.items():
-        verts, norms, faces, attach = [], [], [], []
-        base = 0
-        for p in parts:
-            m = p.mesh
-            verts.append(np.asarray(m.vertices, dtype=np.float64))
-            norms.append(np.asarray(m.vertex_normals, dtype=np.float64))
-            faces.append(np.asarray(m.faces, dtype=np.int64) + base)
-            base += len(m.vertices)
-            attach.append(p.attach)
+    for mat, items in moving.items():
         name = f"moving_{_safe(mat)}"
-        out.moving[name] = MovingGroup(name, mat, attach, verts, norms,
-                                       np.concatenate(faces).astype(np.uint32))
+        _, _, faces = _concat([a for _, a in items])
+        out.moving[name] = MovingGroup(name, mat, [p.attach for p, _ in items],
+                                       [a[0].astype(np.float64) for _, a in items],
+                                       [a[1].astype(np.float64) for _, a in items], faces)
     return out
+
+
+def _concat(arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):
+    """Concatenate (vertices, normals, faces) triples into one mesh's arrays."""
+    base = np.cumsum([0] + [len(v) for v, _, _ in arrays[:-1]])
+    return (np.concatenate([v for v, _, _ in arrays]), np.concatenate([n for _, n, _ in arrays]),
+            np.concatenate([f.astype(np.int64) + b for (_, _, f), b in zip(arrays, base)]).astype(np.uint32))
 
 
 def mitsuba_mesh(name: str, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray, bsdf):
@@ -110,9 +111,8 @@ def scene_dict(parts: SceneParts, stage: Stage, sensor: dict, integrator: dict,
     bsdfs = {name: mi.load_dict(MATERIALS[name]) for name in
              set(parts.static_material.values()) | {g.material for g in parts.moving.values()}}
     d: dict = {"type": "scene", "integrator": integrator, "sensor": sensor}
-    for name, mesh in parts.static.items():
-        d[name] = mitsuba_mesh(name, mesh.vertices, mesh.vertex_normals, mesh.faces,
-                               bsdfs[parts.static_material[name]])
+    for name, (v, n, f) in parts.static.items():
+        d[name] = mitsuba_mesh(name, v, n, f, bsdfs[parts.static_material[name]])
     for name, g in parts.moving.items():
         v, n = initial_moving[name]
         d[name] = mitsuba_mesh(name, v, n, g.faces, bsdfs[g.material])

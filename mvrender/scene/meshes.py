@@ -8,6 +8,15 @@ Every mesh comes as a :class:`MeshPart` whose vertices are in the frame named by
                            (the stick, in the frame of the ``grip.L``/``grip.R`` joint);
 * ``"joint:<joint>"``      rigidly follows that skeleton joint (its local frame; world-aligned at rest).
 
+Part names: ``<drum>.shell|head.batter|head.reso|hoops|hardware|badge`` (+ ``snare.wires|straps``,
+``kick.tommount``), ``<cymbal>.cymbal|nut|felt.top`` (moving) and ``<cymbal>.felt.bottom`` (static),
+``hihat.top|clutch|clutch.felt`` (moving), ``hihat.bottom|felt.bottom``, ``<piece>.stand`` +
+``<piece>.stand.feet`` for everything standing on the floor (``throne`` too, plus ``throne.seat|base``),
+``pedal.<pedal>.frame|axle`` (static), ``pedal.<pedal>.footboard|grip`` and
+``pedal.<pedal>.beater|beater.head`` (moving), ``body.<segment>[.L|.R]``, ``body.joint.<joint>``,
+``stick.L|R``. The footboard's top surface is at hinge-local y = 0.029 (the ball of the foot rests
+0.03 above the hinge plane, as the pose solver expects).
+
 Conventions follow :mod:`mvrender.animation.kit`: a drum's batter head lies exactly in the piece
 frame's y = 0 plane and a cymbal's top surface is exactly ``cymbal_top`` (the hit points lie on the
 meshes). All meshes are closed solids (or unions of closed solids) with outward normals.
@@ -390,24 +399,37 @@ class _Floor:
         for t in np.linspace(0.0, 1.0, k):
             self.add(a + t * (b - a), r)
 
-    def best_angle(self, centre, radius: float, legs: int = 3, prefer: float | None = None) -> float:
+    def layout(self, centre, radius: float, legs: int = 3, clearance: float = 0.015) -> tuple[float, float]:
+        """(angle, radius) of a tripod: the full radius if its legs clear the footprints, else the
+        best of a few narrower spreads."""
+        best = None
+        for f in (1.0, 0.9, 0.8, 0.7):
+            a, score = self.best_angle(centre, radius * f, legs, score=True)
+            if score >= clearance:
+                return a, radius * f
+            if best is None or score > best[0] + 1e-9:
+                best = (score, a, radius * f)
+        return best[1], best[2]
+
+    def best_angle(self, centre, radius: float, legs: int = 3, prefer: float | None = None,
+                   score: bool = False):
         if not self.pts:
-            return prefer or 0.0
+            return (prefer or 0.0, np.inf) if score else (prefer or 0.0)
         P, Rr = np.array(self.pts), np.array(self.rad)
         best, best_a = -np.inf, 0.0
         for a in np.linspace(0.0, 2 * np.pi / legs, 24, endpoint=False):
-            score = np.inf
+            score_ = np.inf
             for k in range(legs):
                 th = a + 2 * np.pi * k / legs
                 d = np.array([math.cos(th), math.sin(th)])
                 for t in (0.45, 0.7, 1.0):
                     q = np.asarray(centre, float) + d * radius * t
-                    score = min(score, float(np.min(np.linalg.norm(P - q, axis=1) - Rr)))
+                    score_ = min(score_, float(np.min(np.linalg.norm(P - q, axis=1) - Rr)))
             if prefer is not None:
-                score -= 1e-3 * abs(math.remainder(a - prefer, 2 * np.pi / legs))
-            if score > best + 1e-9:
-                best, best_a = score, a
-        return best_a
+                score_ -= 1e-3 * abs(math.remainder(a - prefer, 2 * np.pi / legs))
+            if score_ > best + 1e-9:
+                best, best_a = score_, a
+        return (best_a, best) if score else best_a
 
 
 def _tripod(acc: _Parts, name: str, x: float, z: float, collar_y: float, radius: float, angle: float,
@@ -475,13 +497,13 @@ def _column(acc: _Parts, name: str, x: float, z: float, y0: float, y1: float, ra
 def _cymbal_felt_stack(acc: _Parts, name: str, T: np.ndarray, D: float, detail: float, part: str | None,
                        floor: _Floor, stand: bool) -> None:
     """The static stand under a cymbal: cup, bottom felt, tilter rod, tilter, telescoping tubes, tripod."""
+    if not stand:
+        return
     n = _n(20, detail, 10)
     fr = 0.016
     y_u = float(cymbal_top(D, fr)) - CYMBAL_THICKNESS - 0.0004
     felt = lathe(_cyl_profile(fr, y_u - 0.010, y_u), n)
     acc.add(f"{name}.felt.bottom", "felt", None, _tf(felt, T))
-    if not stand:
-        return
     y_cup = y_u - 0.010
     cup = lathe([(0.0, y_cup - 0.007), (0.007, y_cup - 0.007), (0.022, y_cup), (0.022, y_cup + 0.0015),
                  (0.0, y_cup + 0.0015)], n)
@@ -496,8 +518,7 @@ def _cymbal_felt_stack(acc: _Parts, name: str, T: np.ndarray, D: float, detail: 
     collar = min(0.34, 0.38 * top)
     _column(acc, name, x, z, collar - 0.03, top, (0.0125, 0.0105, 0.0088), detail)
     acc.add(f"{name}.stand", "chrome", None, sphere(tilter - [0, 0.004, 0], 0.0115, n))
-    radius = min(0.30, 0.24 + 0.06 * top)
-    angle = floor.best_angle([x, z], radius)
+    angle, radius = floor.layout([x, z], min(0.30, 0.24 + 0.06 * top))
     _tripod(acc, name, x, z, collar, radius, angle, 0.0125, detail, floor)
 
 
@@ -507,8 +528,8 @@ def _cymbal(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _
     part = f"part:cymbal.{name}"
     acc.add(f"{name}.cymbal", pc.material, part, _cymbal_mesh(D, detail))
     acc.add(f"{name}.nut", "chrome", part, *_cymbal_top_hardware(D, detail))
-    acc.add(f"{name}.felt.top", "felt", part, lathe(_cyl_profile(0.014, float(cymbal_top(D, 0.014)) - 0.0008,
-                                                                  float(cymbal_top(D, 0.0)) + 0.009), _n(20, detail, 10)))
+    y0, y1 = float(cymbal_top(D, 0.014)) - 0.0008, float(cymbal_top(D, 0.0)) + 0.009
+    acc.add(f"{name}.felt.top", "felt", part, lathe(_cyl_profile(0.014, y0, y1), _n(20, detail, 10)))
     _cymbal_felt_stack(acc, name, kit.piece_world(name), D, detail, part, floor, pc.stand)
 
 
@@ -583,17 +604,49 @@ def _hihat(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _F
             lathe(_cyl_profile(0.011, y_seat - 0.05, y_seat - 0.017), n),
             rod([0.011, y_seat - 0.034, 0], [0.03, y_seat - 0.034, 0], 0.004, 6)]
     acc.add(f"{name}.stand", "chrome", None, *[_tf(m, T) for m in seat])
-    acc.add(f"{name}.felt.bottom", "felt", None, _tf(lathe([(0.0045, y_seat - 0.0065), (0.018, y_seat - 0.0065),
-                                                              (0.018, y_seat - 0.0003), (0.0045, y_seat - 0.0003)], n), T))
+    felt = lathe([(0.0045, y_seat - 0.0065), (0.018, y_seat - 0.0065), (0.018, y_seat - 0.0003),
+                  (0.0045, y_seat - 0.0003)], n)
+    acc.add(f"{name}.felt.bottom", "felt", None, _tf(felt, T))
     top_pt = _hpoint(T, [0.0, y_seat - 0.05, 0.0])
     x, z = top_pt[0], top_pt[2]
     collar = 0.30
     _column(acc, name, x, z, 0.02, top_pt[1] + 0.002, (0.0135, 0.0112), detail)
-    radius = 0.25
-    angle = floor.best_angle([x, z], radius)
+    angle, radius = floor.layout([x, z], 0.25)
     _tripod(acc, name, x, z, collar, radius, angle, 0.0135, detail, floor)
     acc.add(f"{name}.stand", "chrome", None,
             box((0.04, 0.024, 0.04), [x, 0.012, z]))
+
+
+def _drum_clearance(kit: Kit, point: np.ndarray, exclude: str) -> float:
+    """Approximate distance from a world point to the nearest other drum (shell + hoops)."""
+    best = np.inf
+    for other, pc in kit.pieces.items():
+        if other == exclude or pc.kind not in ("kick", "snare", "tom", "floortom"):
+            continue
+        T = kit.piece_world(other)
+        depth = pc.depth if pc.depth > 0.04 else max(0.08, 0.3 * pc.diameter)
+        q = T[:3, :3].T @ (point - T[:3, 3])
+        dr = math.hypot(q[0], q[2]) - (0.5 * pc.diameter + 0.02)
+        dy = max(q[1] - 0.012, -depth - 0.012 - q[1])
+        best = min(best, max(dr, dy))
+    return best
+
+
+def _basket_angle(kit: Kit, name: str, T: np.ndarray, R: float, depth: float) -> float:
+    """Turn the basket arms away from other drums (and the snare's strainer and butt plate)."""
+    best, best_a = -np.inf, 0.5 * np.pi
+    for a in np.radians(np.arange(0.0, 120.0, 5.0)):
+        angles = [a + 2 * np.pi * k / 3 for k in range(3)]
+        if kit.pieces[name].kind == "snare" and any(
+                abs(math.remainder(t, np.pi)) < math.radians(18.0) for t in angles):
+            continue
+        score = np.inf
+        for t in angles:
+            for rr, yy in ((0.5 * R, -depth - 0.04), (R + 0.0125, -depth - 0.03), (R + 0.0125, -depth)):
+                score = min(score, _drum_clearance(kit, _hpoint(T, _radial(t) * rr + [0, yy, 0]), name))
+        if score > best + 1e-9:
+            best, best_a = score, a
+    return best_a
 
 
 def _basket_stand(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
@@ -605,8 +658,9 @@ def _basket_stand(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, fl
     hub_y = -depth - 0.05
     local = [lathe(_cyl_profile(0.022, hub_y - 0.008, hub_y + 0.008), n)]
     rubber = []
+    base = _basket_angle(kit, name, T, R, depth)
     for k in range(3):
-        th = 2 * np.pi * k / 3 + 0.5 * np.pi
+        th = base + 2 * np.pi * k / 3
         d = _radial(th)
         a = d * 0.02 + [0, hub_y, 0]
         b = d * (R + 0.0125) + [0, -depth - 0.03, 0]
@@ -620,8 +674,7 @@ def _basket_stand(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, fl
     x, z = hub[0], hub[2]
     collar = min(0.24, 0.5 * hub[1])
     _column(acc, name, x, z, collar - 0.03, hub[1] - 0.006, (0.0125, 0.0095), detail)
-    radius = 0.23
-    angle = floor.best_angle([x, z], radius)
+    angle, radius = floor.layout([x, z], 0.23)
     _tripod(acc, name, x, z, collar, radius, angle, 0.0125, detail, floor)
 
 
@@ -673,8 +726,9 @@ def _kick_spurs(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floo
         floor.add(foot[[0, 2]], 0.04)
     acc.add(f"{name}.stand", "chrome", None, *chrome)
     acc.add(f"{name}.stand.feet", "rubber", None, *rubber)
-    for x in (c[0] - 0.7 * R, c[0], c[0] + 0.7 * R):
-        floor.add_line([x, c[2]], [x, c[2] - pc.depth], 0.03, 5)
+    # the shell and hoops come close to the floor across |x - cx| < ~0.45 R
+    for x in np.linspace(c[0] - 0.45 * R, c[0] + 0.45 * R, 4):
+        floor.add_line([x, c[2] + 0.04], [x, c[2] - pc.depth - 0.04], 0.05, 8)
 
 
 def _tom_mount(acc: _Parts, kit: Kit, kick: str, toms: list[str], detail: float) -> None:
@@ -741,9 +795,10 @@ def _kick_pedal(acc: _Parts, kit: Kit, pname: str, detail: float, floor: _Floor)
     z_front = pc.position[2]
     n = _n(12, detail, 6)
     _footboard(acc, pname, detail, 0.085)
-    dark = [box((0.12, 0.006, hinge[2] + 0.08 - (axle[2] - 0.045)), [x, 0.003, 0.5 * (hinge[2] + 0.08 + axle[2] - 0.045)]),
+    z_heel, z_post, z_clamp = hinge[2] + 0.08, axle[2] - 0.045, z_front - 0.02
+    dark = [box((0.12, 0.006, z_heel - z_post), [x, 0.003, 0.5 * (z_heel + z_post)]),
             box((0.09, hinge[1] + 0.02, 0.07), [x, 0.5 * (hinge[1] + 0.02), hinge[2] + 0.045]),
-            box((0.08, 0.005, axle[2] - 0.045 - (z_front - 0.02)), [x, 0.0025, 0.5 * (axle[2] - 0.045 + z_front - 0.02)]),
+            box((0.08, 0.005, z_post - z_clamp), [x, 0.0025, 0.5 * (z_post + z_clamp)]),
             box((0.05, 0.028, 0.012), [x, 0.014, z_front + 0.012])]                # hoop clamp jaw
     chrome = [rod([x - 0.045, hinge[1], hinge[2]], [x + 0.045, hinge[1], hinge[2]], 0.0095, n)]
     for sx in (-1.0, 1.0):
@@ -811,8 +866,8 @@ def _throne(acc: _Parts, kit: Kit, detail: float, floor: _Floor) -> None:
     acc.add("throne.base", "metal.black", None, _tf(base, _m4(None, [x, 0, z])))
     collar = 0.26
     _column(acc, "throne", x, z, collar - 0.03, H - 0.098, (0.021, 0.016), detail)
-    angle = floor.best_angle([x, z], 0.30)
-    _tripod(acc, "throne", x, z, collar, 0.30, angle, 0.021, detail, floor, leg_r=0.008, double=True)
+    angle, radius = floor.layout([x, z], 0.30)
+    _tripod(acc, "throne", x, z, collar, radius, angle, 0.021, detail, floor, leg_r=0.008, double=True)
 
 
 def _cowbell(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
@@ -832,8 +887,8 @@ def _cowbell(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: 
         bottom = _hpoint(T, [0, -0.5 * h0, zb * 0.5])
         acc.add(f"{name}.stand", "chrome", None, rod(bottom, [bottom[0], 0.3, bottom[2]], 0.009, 12))
         _column(acc, name, bottom[0], bottom[2], 0.27, 0.31, (0.0125,), detail)
-        _tripod(acc, name, bottom[0], bottom[2], 0.3, 0.22, floor.best_angle(bottom[[0, 2]], 0.22), 0.0125,
-                detail, floor)
+        angle, radius = floor.layout(bottom[[0, 2]], 0.22)
+        _tripod(acc, name, bottom[0], bottom[2], 0.3, radius, angle, 0.0125, detail, floor)
 
 
 def _mesh_file(acc: _Parts, kit: Kit, name: str, pc: Piece) -> None:
