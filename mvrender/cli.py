@@ -31,8 +31,9 @@ def _frames_arg(text: str) -> tuple[int, int | None]:
 def _common_midi(p: argparse.ArgumentParser) -> None:
     p.add_argument("midi", type=Path, help="the drum part: a Standard MIDI File")
     p.add_argument("--kit", default="rock", help="kit name in kits/ or a kit .toml (default rock)")
-    p.add_argument("--hands", default="optimal", choices=("simple", "pairwise", "optimal"),
-                   help="limb assignment algorithm (default optimal)")
+    p.add_argument("--profile", default="default", help="drummer profile in poses/ or a .toml (default default)")
+    p.add_argument("--hands", default=None, choices=("simple", "pairwise", "optimal"),
+                   help="limb assignment algorithm (default: the profile's, optimal)")
     p.add_argument("--drum-channel", type=int, default=None, metavar="N", help="1-based channel (default 10)")
     p.add_argument("--track", default=None, help="track name or 0-based index")
     p.add_argument("--sequence", type=int, default=None, help="SMF type 2: which sequence")
@@ -116,21 +117,30 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _reading(args):
+def _kit_and_profile(kit_name: str, profile_name: str):
     from mvrender.animation.kit import load_kit
+    from mvrender.animation.profile import load_profile
+
+    profile = load_profile(profile_name)
+    return profile.apply(load_kit(kit_name)), profile
+
+
+def _reading(args):
     from mvrender.animation.perform import read_performance
 
-    kit = load_kit(args.kit)
-    reading = read_performance(args.midi, kit, args.hands, drum_channel=args.drum_channel, track=args.track,
-                               sequence=args.sequence)
-    return kit, reading
+    kit, profile = _kit_and_profile(args.kit, args.profile)
+    reading = read_performance(args.midi, kit, args.hands or profile.spec.hands, drum_channel=args.drum_channel,
+                               track=args.track, sequence=args.sequence)
+    return kit, reading, profile
 
 
 def cmd_motion(args) -> int:
     from mvrender.animation.perform import animate, frame_times
     from mvrender.errors import MvrenderError as E
 
-    kit, reading = _reading(args)
+    from mvrender.animation.poses import pose_library
+
+    kit, reading, profile = _reading(args)
     if args.times is not None:
         try:
             times = np.loadtxt(args.times, dtype=np.float64, ndmin=1)
@@ -140,7 +150,7 @@ def cmd_motion(args) -> int:
             raise E("times must be finite seconds >= 0, at least one", path=args.times)
     else:
         times = frame_times(reading.performance.duration_s, args.fps)
-    motion = animate(reading, kit, times)
+    motion = animate(reading, kit, times, pose_library(kit, profile))
     args.output.parent.mkdir(parents=True, exist_ok=True)
     motion.save(args.output)
     print(f"{args.output}: {len(times)} samples, {len(motion.joint_names)} joints, {len(motion.part_names)} parts,"
@@ -170,7 +180,8 @@ def check_report(kit, reading) -> dict:
 
 
 def cmd_check(args) -> int:
-    kit, reading = _reading(args)
+    warnings.simplefilter("ignore", RuntimeWarning)  # the report lists them
+    kit, reading, _ = _reading(args)
     rep = check_report(kit, reading)
     if args.json:
         print(json.dumps(rep, indent=1))
@@ -198,7 +209,8 @@ def cmd_render(args) -> int:
     render_song(midi=args.midi, audio=args.audio, no_audio=args.no_audio, audio_offset=args.audio_offset,
                 kit_name=args.kit, hands=args.hands, config=args.config, overrides=args.overrides,
                 output=args.output, frames=args.frames, work_dir=args.work_dir, force=args.force,
-                quiet=args.quiet, drum_channel=args.drum_channel, track=args.track, sequence=args.sequence)
+                quiet=args.quiet, drum_channel=args.drum_channel, track=args.track, sequence=args.sequence,
+                profile=args.profile)
     return 0
 
 
@@ -207,7 +219,7 @@ def cmd_still(args) -> int:
 
     render_still(midi=args.midi, time_s=args.time, kit_name=args.kit, hands=args.hands, config=args.config,
                  overrides=args.overrides, output=args.output, drum_channel=args.drum_channel,
-                 track=args.track, sequence=args.sequence)
+                 track=args.track, sequence=args.sequence, profile=args.profile)
     return 0
 
 
@@ -226,18 +238,14 @@ def cmd_demo(args) -> int:
 
 
 def cmd_poses(args) -> int:
-    from mvrender.animation.kit import load_kit
-    from mvrender.animation.poses import POSES_DIR, library_key, save_library, solve_library
-    from mvrender.animation.skeleton import Proportions
+    from mvrender.animation.poses import library_path, pose_library
 
-    kit = load_kit(args.kit)
-    lib = solve_library(kit)
-    path = POSES_DIR / f"{kit.name}.{args.profile}.toml"
-    from mvrender.animation.poses import STROKE_HEIGHT
-
-    save_library(lib, kit, path, library_key(kit, Proportions(), STROKE_HEIGHT))
+    kit, profile = _kit_and_profile(args.kit, args.profile)
+    lib = pose_library(kit, profile, resolve=True)
     worst = max(p.error for p in lib.down.values())
-    print(f"{path}: {len(lib.down)} DOWN + {len(lib.up)} UP poses, worst contact error {worst * 1000:.3f} mm")
+    edited = sum(p.edited for p in list(lib.down.values()) + list(lib.up.values()))
+    print(f"{library_path(kit, profile.name)}: {len(lib.down)} DOWN + {len(lib.up)} UP poses "
+          f"({edited} hand-edited kept), worst contact error {worst * 1000:.3f} mm")
     return 0
 
 

@@ -170,6 +170,7 @@ class Kit:
         self.events = spec.events
         self.aliases = spec.aliases
         self._hits: dict[str, np.ndarray] = {}
+        self._gm, self._td11 = dict(note_map), dict(td11)
         self._check(note_map, td11)
 
     # ---- validation across tables -------------------------------------------------------------
@@ -362,17 +363,69 @@ class Kit:
 
 
 def load_kit(name_or_path: str | Path) -> Kit:
-    """Load ``kits/<name>.toml`` (or a path) and its note map; every problem is a KitError."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = KITS_DIR / f"{name_or_path}.toml"
-        if not path.exists():
-            known = sorted(p.stem for p in KITS_DIR.glob("*.toml") if not p.stem.startswith("notemap"))
-            raise KitError(f"no such kit (known kits: {', '.join(known)})", path=path)
+    """Load ``kits/<name>.toml`` (or a path) and its note map; every problem is a KitError.
+
+    A kit with ``mirror_of = "<kit>"`` is that kit mirrored left ↔ right (a left-handed set-up): every
+    position and sideways tilt mirrored in X, hands and feet swapped, preferred hands and pair values
+    negated. Its own keys (name, description, …) then override the mirrored ones.
+    """
+    path = kit_path(name_or_path)
     data = read_toml(path, KitError)
+    if "mirror_of" in data:
+        base_name = data["mirror_of"]
+        if not isinstance(base_name, str):
+            raise KitError(f"{base_name!r}: expected a kit name", path=path, field="mirror_of")
+        base_path = kit_path(base_name if base_name.endswith(".toml") else base_name, relative_to=path.parent)
+        base = read_toml(base_path, KitError)
+        if "mirror_of" in base:
+            raise KitError("a mirrored kit cannot mirror another mirrored kit", path=path, field="mirror_of")
+        mirrored = mirror_kit_data(base)
+        for key, value in data.items():
+            mirrored[key] = value
+        data = mirrored
     spec = validate(data, KitFile, path, KitError)
     from mvrender.animation.midi import load_note_map  # the note map lives with the MIDI reader
 
-    nm_path = (path.parent / spec.note_map)
-    maps = load_note_map(nm_path)
+    maps = load_note_map(path.parent / spec.note_map)
     return Kit(spec, path, dict(maps.gm), dict(maps.td11))
+
+
+def kit_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml":
+        return path if path.is_absolute() or relative_to is None else relative_to / path
+    path = (relative_to or KITS_DIR) / f"{name_or_path}.toml"
+    if not path.exists():
+        known = sorted(p.stem for p in KITS_DIR.glob("*.toml") if not p.stem.startswith("notemap"))
+        raise KitError(f"no such kit (known kits: {', '.join(known)})", path=path)
+    return path
+
+
+_SWAP = {"L": "R", "R": "L", "LF": "RF", "RF": "LF"}
+
+
+def mirror_kit_data(data: dict) -> dict:
+    """The raw kit table mirrored left ↔ right (X → −X)."""
+    import copy
+
+    d = copy.deepcopy(data)
+    for pc in d.get("pieces", {}).values():
+        if "position" in pc:
+            pc["position"] = [-pc["position"][0], *pc["position"][1:]]
+        if "tilt" in pc:
+            pc["tilt"] = [pc["tilt"][0], -pc["tilt"][1]]
+    if "throne" in d and "position" in d["throne"]:
+        d["throne"]["position"] = [-d["throne"]["position"][0], d["throne"]["position"][1]]
+    for pedal in d.get("pedals", {}).values():
+        if "x" in pedal:
+            pedal["x"] = -pedal["x"]
+        if "foot" in pedal:
+            pedal["foot"] = _SWAP.get(pedal["foot"], pedal["foot"])
+    for ev in d.get("events", {}).values():
+        ev["hand"] = -ev.get("hand", 1)
+        if "limbs" in ev:
+            ev["limbs"] = [_SWAP.get(x, x) for x in ev["limbs"]]
+        else:
+            ev["limbs"] = ["R", "L"]
+    d["pairs"] = {k: -v for k, v in d.get("pairs", {}).items()}
+    return d

@@ -124,12 +124,14 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     limbs = np.array(perf.limbs)
     frac = board_fraction()
 
-    # -- parts whose state the strokes depend on: hi-hat openness first (left foot), cymbals --------
-    lf_h = _foot_level_track(perf, kit, lib, "LF", frac)
+    # -- parts whose state the strokes depend on: hi-hat openness first (its foot), cymbals --------
     part_world: dict[str, np.ndarray] = {}
     rest_parts = kit.rest_parts()
     hat_piece = next((n for n, p in kit.pieces.items() if p.kind == "hihat"), None)
-    hat_open_at = lambda tt: pedal_level(lf_h(tt), frac)  # noqa: E731  openness 0 closed … 1 open
+    hat_pedal = kit.pedal_name_of_piece(hat_piece) if hat_piece else None
+    hat_foot = kit.spec.pedals[hat_pedal].foot if hat_pedal else None
+    hat_h = _foot_level_track(perf, kit, hat_foot, frac)
+    hat_open_at = lambda tt: pedal_level(hat_h(tt), frac)  # noqa: E731  openness 0 closed … 1 open
     for name, m in rest_parts.items():
         if name.startswith("cymbal."):
             piece = name.split(".", 1)[1]
@@ -159,12 +161,12 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
             return transform_points(m, local)[None] + lift[:, None] * m[:3, 1]
         return np.repeat(transform_points(rest_parts[part], local)[None], len(t), axis=0)  # swing is 0 at a hit
 
-    # -- limbs -------------------------------------------------------------------------------------
-    h_tracks: dict[str, np.ndarray] = {}
+    # -- limbs ------------------------------------------------------------------------------------------
+    pedal_h: dict[str, np.ndarray] = {}     # pedal name → foot stroke level (0 pressed … 1 UP)
     for limb in ("L", "R", "LF", "RF"):
         idx = np.flatnonzero(limbs == limb) if len(limbs) else np.zeros(0, int)
         chain = lib.chain_indices(limb)
-        strokes = []
+        strokes, levels = [], []
         for i in idx:
             t = ev_types[i]
             key = (limb, t)
@@ -178,28 +180,30 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
                     d = d + (down.jac_pinv @ offset).reshape(d.shape)
             el = kit.events[t].el
             strokes.append(StrokeEvent(ev_times[i], t, float(ev_vel[i]), el, d, up.angles - down.angles))
+            levels.append(StrokeEvent(ev_times[i], t, float(ev_vel[i]), el, _ZERO1, _ONE1))
         idle = lib.idle[limb]
-        script = ARM_SCRIPT if limb in ("L", "R") else LEG_SCRIPT
-        track = build_track(strokes, idle, params.delta, params.a, script, lift_travel=limb in ("L", "R"))
-        if limb == "LF":
-            # the hi-hat foot follows its own level track (pedal strokes + open/closed states)
-            ref = _foot_ref(lib, kit, limb)
+        if limb in ("L", "R"):
+            angles[:, chain] = build_track(strokes, idle, params.delta, params.a, ARM_SCRIPT).sample(times)
+            continue
+        kicks = [e for e in strokes if e.type != "HIHATPEDAL" and kit.pieces[kit.events[e.type].piece].kind == "kick"]
+        if limb == hat_foot and not kicks:
+            # the hi-hat foot follows the hat's level track (pedal strokes + open/closed states + CC4)
+            ref = _foot_ref(lib, limb, "HIHATPEDAL")
             if ref is not None:
                 down_a, diff = ref
-                h = lf_h(times)
-                angles[:, chain] = down_a[None] + h[:, None, None] * diff[None]
-                h_tracks[limb] = h
+                angles[:, chain] = down_a[None] + hat_h(times)[:, None, None] * diff[None]
+            continue
+        angles[:, chain] = build_track(strokes, idle, params.delta, params.a, LEG_SCRIPT,
+                                       lift_travel=False).sample(times)
+        # each kick pedal under this foot follows the foot's strokes on it (idle: at rest, UP)
+        for pname, pedal in kit.spec.pedals.items():
+            if pedal.foot != limb or kit.pieces[pedal.piece].kind != "kick":
                 continue
-        angles[:, chain] = track.sample(times)
-        if limb == "RF":
-            ref = _foot_ref(lib, kit, limb)
-            if ref is not None:
-                down_a, diff = ref
-                sampled = angles[:, chain]
-                # recover the stroke level from the sampled pose (projection on diff)
-                dd = diff.ravel()
-                h = ((sampled - down_a[None]).reshape(T, -1) @ dd) / max(dd @ dd, 1e-12)
-                h_tracks[limb] = h
+            mine = [lv for lv in levels if kit.events[lv.type].piece == pedal.piece]
+            track = build_track(mine, _ONE1, params.delta, params.a, {0: (1.0,), 1: (1.0,)}, lift_travel=False)
+            pedal_h[pname] = track.sample(times)[:, 0, 0]
+    if hat_pedal is not None:
+        pedal_h[hat_pedal] = hat_h(times)
 
     # -- head follows the hands; the neck nods on the beat -------------------------------------------
     hand_idx = [i for i in range(len(limbs)) if limbs[i] in ("L", "R") and ev_types[i] in lib.head]
@@ -215,7 +219,7 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
 
     # -- pedals follow the feet ------------------------------------------------------------------------
     for pname, pedal in kit.spec.pedals.items():
-        h = h_tracks.get(pedal.foot)
+        h = pedal_h.get(pname)
         b = pedal_level(h, frac) if h is not None else np.ones(T)
         m = rest_parts[f"footboard.{pname}"]
         ang = FOOTBOARD_DOWN_DEG + (FOOTBOARD_UP_DEG - FOOTBOARD_DOWN_DEG) * b
@@ -269,14 +273,19 @@ def _rot_x_frames(origin: np.ndarray, deg: np.ndarray) -> np.ndarray:
     return M
 
 
-def _foot_ref(lib: PoseLibrary, kit: Kit, limb: str):
-    for (lb, t), pose in lib.down.items():
-        if lb == limb:
-            return pose.angles, lib.up[(lb, t)].angles - pose.angles
-    return None
+_ZERO1 = np.zeros((1, 3))
+_ONE1 = np.ones((1, 3))
 
 
-def _foot_level_track(perf: Performance, kit: Kit, lib: PoseLibrary, limb: str, frac: float):
+def _foot_ref(lib: PoseLibrary, limb: str, event_type: str):
+    """(DOWN angles, UP − DOWN) of a foot on one pedal, or None."""
+    if (limb, event_type) not in lib.down:
+        return None
+    down = lib.down[(limb, event_type)].angles
+    return down, lib.up[(limb, event_type)].angles - down
+
+
+def _foot_level_track(perf: Performance, kit: Kit, limb: str | None, frac: float):
     """The hi-hat foot's level h(t) (0 pressed … 1 UP): pedal strokes, open/closed states, CC4."""
     delta = kit.params.delta
     keys_t: list[float] = [-1.0]

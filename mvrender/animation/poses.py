@@ -23,6 +23,7 @@ from mvrender.animation.kinematics import forward_kinematics, transform_points
 from mvrender.animation.kit import (FOOT_BALL_ON_BOARD, FOOTBOARD_DOWN_DEG, FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, Kit,
                                     rotation_x)
 from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skeleton, build_skeleton
+from mvrender.errors import KitError
 
 STROKE_HEIGHT = 0.30        # metres the stick tip rises from DOWN to UP (profile default)
 UP_EXTRA_ANGLE = 38.0       # degrees the stick turns upwards from DOWN to UP
@@ -33,6 +34,8 @@ TIP_TOLERANCE = 0.5e-3      # metres: a solve worse than this is reported
 def base_angles(skeleton: Skeleton) -> np.ndarray:
     """(J, 3) the seated idle pose: slight forward lean, arms relaxed, thighs forward, shins down."""
     a = np.zeros((len(skeleton.joints), 3))
+    fixed = skeleton.lower == skeleton.upper
+    a[fixed] = skeleton.lower[fixed]          # e.g. the stick's angle in the hand (grip)
     idx = skeleton.index
     a[idx("spine")] = (6.0, 0.0, 0.0)
     a[idx("chest")] = (6.0, 0.0, 0.0)
@@ -64,6 +67,7 @@ class Pose:
     angles: np.ndarray              # (len(chain), 3) degrees
     error: float                    # metres, effector to target after the solve
     jac_pinv: np.ndarray | None = None   # (len(chain)*3, 3): d(angles)/d(target), degrees per metre
+    edited: bool = False            # set by hand in the pose file (kept when re-solving)
 
 
 @dataclass
@@ -176,12 +180,21 @@ def _footboard_point(kit: Kit, pedal_name: str, board_deg: float, lift: float = 
     return kit.footboard_point(pedal_name, board_deg, lift)
 
 
-def solve_library(kit: Kit, proportions: Proportions | None = None,
-                  stroke_height: float = STROKE_HEIGHT) -> PoseLibrary:
-    """Solve every DOWN/UP pose a kit needs, plus head look-at poses and idle poses."""
+def skeleton_for(kit: Kit, proportions: Proportions | None = None,
+                 grips: dict[str, str] | None = None) -> Skeleton:
     throne = kit.spec.throne
-    root = (throne.position[0], throne.height + 0.09, throne.position[1])
-    sk = build_skeleton(root, proportions)
+    return build_skeleton((throne.position[0], throne.height + 0.09, throne.position[1]), proportions, grips)
+
+
+def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_height: float = STROKE_HEIGHT,
+                  grips: dict[str, str] | None = None,
+                  keep: dict[tuple[str, str, str], np.ndarray] | None = None) -> PoseLibrary:
+    """Solve every DOWN/UP pose a kit needs, plus head look-at poses and idle poses.
+
+    keep: hand-edited poses, (table "down"/"up", limb, type) → angles, used instead of solving.
+    """
+    keep = keep or {}
+    sk = skeleton_for(kit, proportions, grips)
     base = base_angles(sk)
     solver = Solver(sk, base)
     lib = PoseLibrary(skeleton=sk, base=base)
@@ -214,11 +227,32 @@ def solve_library(kit: Kit, proportions: Proportions | None = None,
                 start[lib.chain_indices(limb)] = down.angles
                 up = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_UP_DEG, FOOT_LIFT),
                                   board_dir, start, start, leg_w, dir_weight=1.0)
-            lib.down[(limb, t)] = down
-            lib.up[(limb, t)] = up
+            lib.down[(limb, t)] = _kept(solver, keep, "down", limb, t, down, base) or down
+            lib.up[(limb, t)] = _kept(solver, keep, "up", limb, t, up, base) or up
         lib.head[t] = look_at_angles(sk, base, world0, kit.hit_point(t))
     _set_idle(lib)
     return lib
+
+
+def _kept(solver: "Solver", keep: dict, table: str, limb: str, t: str, solved: Pose, base: np.ndarray):
+    """A hand-edited pose (its contact error measured by FK), or None."""
+    angles = keep.get((table, limb, t))
+    if angles is None:
+        return None
+    chain = [solver.sk.index(n) for n in chain_of(limb)]
+    full = base.copy()
+    full[chain] = angles
+    tip, _ = solver.effector(limb, solver.world(full))
+    target, _ = solver.effector(limb, solver.world(_with(base, chain, solved.angles)))
+    err = float(np.linalg.norm(tip - target)) if table == "down" else solved.error
+    return Pose(angles=np.array(angles, dtype=np.float64), error=err,
+                jac_pinv=solver._jac_pinv(limb, full, chain) if table == "down" else None, edited=True)
+
+
+def _with(base: np.ndarray, chain: list[int], angles: np.ndarray) -> np.ndarray:
+    full = base.copy()
+    full[chain] = angles
+    return full
 
 
 def _set_idle(lib: PoseLibrary) -> None:
@@ -259,54 +293,85 @@ def look_at_angles(sk: Skeleton, base: np.ndarray, world: np.ndarray, point: np.
     return np.clip(out, lo, hi)
 
 
-# ---- the pose library on disk: poses/<kit>.<profile>.toml (readable, degrees per joint) ----------------
+# ---- the pose library on disk: poses/<profile>.<kit>.toml (readable, degrees per joint) -----------------
+#
+# Each pose entry holds its joint angles and ``solved``, a short hash of the angles the solver wrote. An
+# entry whose angles no longer match that hash was edited by hand: it is used as it is and kept when the
+# library is solved again.
 
 POSES_DIR = Path(__file__).resolve().parents[2] / "poses"
-SOLVER_VERSION = "1"
+SOLVER_VERSION = "2"
 
 
-def library_key(kit: Kit, proportions: Proportions, stroke_height: float) -> str:
-    """Hash of everything a solve depends on: kit geometry and events, body, stroke height, solver."""
+def library_key(kit: Kit, proportions: Proportions, stroke_height: float, grips: dict[str, str]) -> str:
+    """Hash of everything a solve depends on: kit geometry and events, body, grips, stroke height, solver."""
     h = hashlib.sha256()
     h.update(kit.spec.model_dump_json(include={"pieces", "events", "pedals", "throne"}).encode())
-    h.update(repr((proportions, stroke_height, SOLVER_VERSION)).encode())
+    h.update(repr((proportions, stroke_height, sorted(grips.items()), SOLVER_VERSION)).encode())
     return h.hexdigest()[:16]
 
 
-def save_library(lib: PoseLibrary, kit: Kit, path: Path, key: str) -> None:
-    sk = lib.skeleton
-    doc: dict = {"kit": kit.name, "key": key,
-                 "note": "solved by `mvrender poses solve`; angles in degrees (rx, rz, ry) per joint"}
+def _angles_hash(angles: list[list[float]]) -> str:
+    return hashlib.sha256(repr([[round(x, 5) for x in row] for row in angles]).encode()).hexdigest()[:10]
+
+
+def library_path(kit: Kit, profile: str, directory: Path | None = None) -> Path:
+    return (directory or POSES_DIR) / f"{profile}.{kit.name}.toml"
+
+
+def save_library(lib: PoseLibrary, kit: Kit, path: Path, key: str, profile: str = "default") -> None:
+    doc: dict = {"kit": kit.name, "profile": profile, "key": key,
+                 "note": ("solved by `mvrender poses solve`; angles in degrees (rx, rz, ry) per joint. "
+                          "Edit any entry's angles by hand: the edit is used and kept when re-solving.")}
     for name, table in (("down", lib.down), ("up", lib.up)):
         doc[name] = {}
         for (limb, t), pose in sorted(table.items()):
-            chain = chain_of(limb)
-            doc[name][f"{limb}.{t}"] = {
-                "error_mm": round(pose.error * 1000.0, 4),
-                **{j: [round(float(x), 5) for x in pose.angles[k]] for k, j in enumerate(chain)},
-            }
+            rows = [[round(float(x), 5) for x in pose.angles[k]] for k in range(len(pose.angles))]
+            entry = {j: rows[k] for k, j in enumerate(chain_of(limb))}
+            entry["error_mm"] = round(pose.error * 1000.0, 4)
+            entry["solved"] = "edited" if pose.edited else _angles_hash(rows)
+            doc[name][f"{limb}.{t}"] = entry
     doc["head"] = {t: {"neck": [round(float(x), 4) for x in a[0]], "head": [round(float(x), 4) for x in a[1]]}
                    for t, a in sorted(lib.head.items())}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.part")
     tmp.write_bytes(tomli_w.dumps(doc).encode())
     tmp.replace(path)
-    del sk
+
+
+def read_library_file(path: Path) -> tuple[dict | None, dict[tuple[str, str, str], np.ndarray]]:
+    """(the document or None, hand-edited poses in it)."""
+    if not path.exists():
+        return None, {}
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
+        raise KitError(f"cannot read the pose library: {exc}", path=path) from None
+    edited = {}
+    for name in ("down", "up"):
+        for k, entry in doc.get(name, {}).items():
+            limb, _, t = k.partition(".")
+            if limb not in ("L", "R", "LF", "RF"):
+                raise KitError(f"unknown limb {limb!r} (L, R, LF, RF)", path=path, field=f"{name}.{k}")
+            try:
+                rows = [[float(x) for x in entry[j]] for j in chain_of(limb)]
+            except (KeyError, TypeError, ValueError) as exc:
+                raise KitError(f"expected [rx, rz, ry] degrees for every joint of {limb} ({exc})",
+                               path=path, field=f"{name}.{k}") from None
+            if any(len(r) != 3 for r in rows):
+                raise KitError("expected three angles [rx, rz, ry] per joint", path=path, field=f"{name}.{k}")
+            if entry.get("solved") == "edited" or entry.get("solved") != _angles_hash(rows):
+                edited[(name, limb, t)] = np.array(rows)
+    return doc, edited
 
 
 def load_library(kit: Kit, path: Path, key: str, proportions: Proportions | None,
-                 stroke_height: float) -> PoseLibrary | None:
+                 grips: dict[str, str] | None = None) -> PoseLibrary | None:
     """The stored library if it was solved for exactly these inputs, else None."""
-    if not path.exists():
+    doc, _ = read_library_file(path)
+    if doc is None or doc.get("key") != key:
         return None
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError):
-        return None
-    if doc.get("key") != key:
-        return None
-    throne = kit.spec.throne
-    sk = build_skeleton((throne.position[0], throne.height + 0.09, throne.position[1]), proportions)
+    sk = skeleton_for(kit, proportions, grips)
     base = base_angles(sk)
     lib = PoseLibrary(skeleton=sk, base=base)
     solver = Solver(sk, base)
@@ -316,31 +381,39 @@ def load_library(kit: Kit, path: Path, key: str, proportions: Proportions | None
                 limb, t = k.split(".", 1)
                 chain = chain_of(limb)
                 angles = np.array([entry[j] for j in chain], dtype=np.float64)
-                pose = Pose(angles=angles, error=entry["error_mm"] / 1000.0)
+                pose = Pose(angles=angles, error=entry["error_mm"] / 1000.0, edited=entry.get("solved") == "edited")
                 if name == "down":
-                    full = base.copy()
-                    full[[sk.index(j) for j in chain]] = angles
-                    pose.jac_pinv = solver._jac_pinv(limb, full, [sk.index(j) for j in chain])
+                    idx = [sk.index(j) for j in chain]
+                    pose.jac_pinv = solver._jac_pinv(limb, _with(base, idx, angles), idx)
                 table[(limb, t)] = pose
         for t, entry in doc["head"].items():
             lib.head[t] = np.array([entry["neck"], entry["head"]], dtype=np.float64)
     except (KeyError, ValueError, TypeError):
         return None
+    if set(lib.down) != {(limb, t) for t, ev in kit.events.items() for limb in ev.limbs
+                         if limb in ("L", "R") or _pedal_of(kit, t, limb) is not None}:
+        return None
     _set_idle(lib)
     return lib
 
 
-def pose_library(kit: Kit, profile: str = "default", proportions: Proportions | None = None,
-                 stroke_height: float = STROKE_HEIGHT, directory: Path | None = None) -> PoseLibrary:
-    """Load the cached pose library for (kit, profile), solving and caching it when missing or stale."""
-    proportions = proportions or Proportions()
-    key = library_key(kit, proportions, stroke_height)
-    path = (directory or POSES_DIR) / f"{kit.name}.{profile}.toml"
-    lib = load_library(kit, path, key, proportions, stroke_height)
+def pose_library(kit: Kit, profile=None, directory: Path | None = None, *, resolve: bool = False) -> PoseLibrary:
+    """The pose library for (kit, profile): loaded from its file, or solved (keeping hand edits) and saved.
+
+    profile: a Profile (see profile.py), or None for the default body, matched grip, default stroke height.
+    """
+    name = profile.name if profile is not None else "default"
+    proportions = profile.proportions if profile is not None else Proportions()
+    grips = profile.grips if profile is not None else {"L": "matched", "R": "matched"}
+    height = profile.spec.stroke_height if profile is not None else STROKE_HEIGHT
+    key = library_key(kit, proportions, height, grips)
+    path = library_path(kit, name, directory)
+    lib = None if resolve else load_library(kit, path, key, proportions, grips)
     if lib is None:
-        lib = solve_library(kit, proportions, stroke_height)
+        _, edited = read_library_file(path)
+        lib = solve_library(kit, proportions, height, grips, keep=edited)
         try:
-            save_library(lib, kit, path, key)
+            save_library(lib, kit, path, key, name)
         except OSError:
             pass  # a read-only checkout still renders; it just solves again next time
     return lib

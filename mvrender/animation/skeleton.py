@@ -49,7 +49,13 @@ class Proportions:
         return self.stick_length - self.stick_grip
 
 
-def _arm(side: str, p: Proportions) -> list[Joint]:
+GRIP_ANGLES = {  # fixed (rx, rz, ry) of the stick in the hand, degrees; the sign of rz points it inwards
+    "matched": (0.0, 0.0, 0.0),
+    "traditional": (-15.0, 55.0, 0.0),   # left hand: the stick crosses the palm towards the right
+}
+
+
+def _arm(side: str, p: Proportions, grip: str = "matched") -> list[Joint]:
     s = -1.0 if side == "L" else 1.0
     out = (-25.0, 80.0) if side == "R" else (-80.0, 25.0)   # rz: abduction is +z for R, -z for L
     twist = (-100.0, 100.0)
@@ -62,8 +68,17 @@ def _arm(side: str, p: Proportions) -> list[Joint]:
               ((0.0, 145.0), (0.0, 0.0), (-90.0, 90.0))),
         Joint(f"wrist.{side}", f"elbow.{side}", (0.0, -p.forearm, 0.0),
               ((-75.0, 75.0), (-35.0, 35.0), (0.0, 0.0))),
-        Joint(f"grip.{side}", f"wrist.{side}", (0.0, -p.hand, 0.0), FIXED),
+        Joint(f"grip.{side}", f"wrist.{side}", (0.0, -p.hand, 0.0), _fixed(_grip(grip, side))),
     ]
+
+
+def _grip(grip: str, side: str) -> tuple[float, float, float]:
+    rx, rz, ry = GRIP_ANGLES[grip]
+    return (rx, rz if side == "L" else -rz, ry)
+
+
+def _fixed(angles: tuple[float, float, float]) -> Limits:
+    return tuple((a, a) for a in angles)  # type: ignore[return-value]
 
 
 def _leg(side: str, p: Proportions) -> list[Joint]:
@@ -115,9 +130,13 @@ class Skeleton:
         return [j for j in self.joints if j.parent == name]
 
 
-def build_skeleton(root_position: tuple[float, float, float], p: Proportions | None = None) -> Skeleton:
-    """The seated drummer's skeleton with its pelvis at ``root_position`` (metres, world)."""
+def build_skeleton(root_position: tuple[float, float, float], p: Proportions | None = None,
+                   grips: dict[str, str] | None = None) -> Skeleton:
+    """The seated drummer's skeleton with its pelvis at ``root_position`` (metres, world).
+
+    grips: per hand "matched" (default) or "traditional" (the stick held across the palm)."""
     p = p or Proportions()
+    grips = grips or {}
     joints = [
         Joint("pelvis", None, root_position, ((-10.0, 30.0), (-10.0, 10.0), (-20.0, 20.0))),
         Joint("spine", "pelvis", (0.0, 0.10, 0.0), ((-10.0, 25.0), (-10.0, 10.0), (-25.0, 25.0))),
@@ -127,7 +146,7 @@ def build_skeleton(root_position: tuple[float, float, float], p: Proportions | N
         Joint("head", "neck", (0.0, p.neck_length, 0.0), ((-30.0, 40.0), (-25.0, 25.0), (-60.0, 60.0))),
     ]
     for side in ("L", "R"):
-        joints += _arm(side, p)
+        joints += _arm(side, p, grips.get(side, "matched"))
     for side in ("L", "R"):
         joints += _leg(side, p)
     return Skeleton(tuple(joints), p)

@@ -10,6 +10,7 @@ from mvrender.animation.kit import load_kit
 from mvrender.animation.motion import compute_motion
 from mvrender.animation.perform import frame_times, read_performance
 from mvrender.animation.poses import pose_library
+from mvrender.animation.profile import load_profile
 from mvrender.config import load_config
 from mvrender.errors import JobError, MvrenderError
 from mvrender.video.jobs import JobSpec, file_hash, run_local, text_hash
@@ -19,13 +20,15 @@ RING_OUT_S = 1.5
 
 
 def render_song(*, midi: Path, audio: Path | None, no_audio: bool, audio_offset: float, kit_name: str,
-                hands: str, config: str, overrides: list[str], output: Path | None,
+                hands: str | None, config: str, overrides: list[str], output: Path | None,
                 frames: tuple[int, int | None] | None, work_dir: Path | None, force: bool, quiet: bool,
-                drum_channel: int | None = None, track=None, sequence=None) -> Path:
+                drum_channel: int | None = None, track=None, sequence=None, profile: str = "default") -> Path:
     from mvrender.video.audio import probe_audio
 
     cfg = load_config(config, overrides)
-    kit = load_kit(kit_name)
+    prof = load_profile(profile)
+    kit = prof.apply(load_kit(kit_name))
+    hands = hands or prof.spec.hands
     reading = read_performance(midi, kit, hands, drum_channel=drum_channel, track=track, sequence=sequence)
     name = Path(midi).stem
     output = Path(output) if output is not None else OUT_DIR / f"{name}.mp4"
@@ -48,12 +51,13 @@ def render_song(*, midi: Path, audio: Path | None, no_audio: bool, audio_offset:
     stop = len(times) if stop is None else min(stop, len(times))
     if start >= stop:
         raise MvrenderError(f"frames {start}:{stop} are outside the song's {len(times)} frames", field="--frames")
-    lib = pose_library(kit)
+    lib = pose_library(kit, prof)
     motion = compute_motion(reading.performance, kit, lib, times[start:stop])
     spec = JobSpec(
         name=name, output=output, work_dir=work_dir, frames=range(start, stop), force=force, quiet=quiet,
         inputs={"midi": file_hash(Path(midi)), "audio": file_hash(audio) if audio else "-",
                 "audio_offset": repr(audio_offset), "kit": file_hash(kit.path), "hands": hands,
+                "profile": file_hash(prof.path) if prof.path else "-",
                 "config": text_hash(cfg.model_dump_json())})
     return run_local(spec, cfg, kit, lib, motion, audio, audio_offset_s=audio_offset if audio else 0.0)
 
@@ -69,8 +73,8 @@ def _synthesised_audio(reading, work_dir: Path, duration: float) -> Path:
     return path
 
 
-def render_still(*, midi: Path, time_s: float, kit_name: str, hands: str, config: str, overrides: list[str],
-                 output: Path, drum_channel=None, track=None, sequence=None) -> Path:
+def render_still(*, midi: Path, time_s: float, kit_name: str, hands: str | None, config: str, overrides: list[str],
+                 output: Path, drum_channel=None, track=None, sequence=None, profile: str = "default") -> Path:
     from PIL import Image
 
     from mvrender.video.frames import FrameRenderer
@@ -82,9 +86,11 @@ def render_still(*, midi: Path, time_s: float, kit_name: str, hands: str, config
     if not np.isfinite(time_s) or time_s < 0:
         raise MvrenderError(f"{time_s} is not a time >= 0 in seconds", field="--time")
     cfg = load_config(config, overrides)
-    kit = load_kit(kit_name)
-    reading = read_performance(midi, kit, hands, drum_channel=drum_channel, track=track, sequence=sequence)
-    lib = pose_library(kit)
+    prof = load_profile(profile)
+    kit = prof.apply(load_kit(kit_name))
+    reading = read_performance(midi, kit, hands or prof.spec.hands, drum_channel=drum_channel, track=track,
+                               sequence=sequence)
+    lib = pose_library(kit, prof)
     motion = compute_motion(reading.performance, kit, lib, np.array([time_s]))
     renderer = FrameRenderer(kit, lib, cfg, motion)
     linear, rgb = renderer.render(0)
