@@ -85,12 +85,80 @@ class PoseLibrary:
         return np.array([self.skeleton.index(n) for n in chain_of(limb)])
 
 
+@dataclass(frozen=True)
+class Obstacles:
+    """Simple solid proxies of the kit and the body for the IK to keep out of.
+
+    Capped cylinders (drums, cymbals as thin discs) and capsules (stands, torso, thighs), each with
+    the kit piece it belongs to ("" for the body), evaluated as signed distances in a vectorised way.
+    """
+
+    cyl_c: np.ndarray      # (C, 3) centres (on the playing surface)
+    cyl_n: np.ndarray      # (C, 3) unit axes
+    cyl_r: np.ndarray      # (C,) radii
+    cyl_h: np.ndarray      # (C, 2) extent along the axis from the centre
+    cyl_piece: tuple[str, ...]
+    cap_a: np.ndarray      # (K, 3)
+    cap_b: np.ndarray      # (K, 3)
+    cap_r: np.ndarray      # (K,)
+    cap_piece: tuple[str, ...]
+
+    def distances(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distances (P, C) to the cylinders and (P, K) to the capsules."""
+        q = pts[:, None, :] - self.cyl_c[None]
+        h = np.einsum("pcj,cj->pc", q, self.cyl_n)
+        rho = np.linalg.norm(q - h[..., None] * self.cyl_n[None], axis=-1)
+        mid, half = self.cyl_h.mean(axis=1), 0.5 * (self.cyl_h[:, 1] - self.cyl_h[:, 0])
+        dx, dy = rho - self.cyl_r, np.abs(h - mid) - half
+        d_cyl = np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + np.minimum(np.maximum(dx, dy), 0)
+        ab = self.cap_b - self.cap_a
+        t = np.clip(np.einsum("pkj,kj->pk", pts[:, None] - self.cap_a[None], ab) / np.sum(ab * ab, -1), 0, 1)
+        closest = self.cap_a[None] + t[..., None] * ab[None]
+        d_cap = np.linalg.norm(pts[:, None] - closest, axis=-1) - self.cap_r
+        return d_cyl, d_cap
+
+
+def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
+    cyl_c, cyl_n, cyl_r, cyl_h, cyl_p = [], [], [], [], []
+    cap_a, cap_b, cap_r, cap_p = [], [], [], []
+    for name, pc in kit.pieces.items():
+        m = kit.piece_world(name)
+        c, n, R = m[:3, 3], m[:3, 1], 0.5 * pc.diameter
+        if pc.kind in ("cymbal", "hihat"):
+            lo = -0.035 if pc.kind == "hihat" else -0.02
+            cyl_c.append(c), cyl_n.append(n), cyl_r.append(R), cyl_h.append((lo, 0.012)), cyl_p.append(name)
+            if pc.kind == "hihat":  # clutch and pull rod above the top cymbal
+                cap_a.append(c), cap_b.append(c + 0.10 * n), cap_r.append(0.014), cap_p.append(name)
+            if pc.stand:
+                cap_a.append(np.array([c[0], 0.0, c[2]])), cap_b.append(c - 0.03 * n), cap_r.append(0.014)
+                cap_p.append(name)
+        else:
+            depth = pc.depth or 0.1
+            cyl_c.append(c), cyl_n.append(n), cyl_r.append(R + 0.012), cyl_h.append((-depth, 0.014))
+            cyl_p.append(name)
+    world = forward_kinematics(skeleton.parents, skeleton.offsets, base[None])[0]
+    at = lambda j: world[skeleton.index(j), :3, 3]  # noqa: E731
+    pr = skeleton.proportions
+    k = pr.thigh / 0.45
+    cap_a.append(at("pelvis")), cap_b.append(at("neck") - np.array([0, 0.05, 0])), cap_r.append(0.12 * k)
+    cap_p.append("")
+    for side in ("L", "R"):
+        cap_a.append(at(f"hip.{side}")), cap_b.append(at(f"knee.{side}")), cap_r.append(0.085 * k), cap_p.append("")
+    return Obstacles(np.array(cyl_c), np.array(cyl_n), np.array(cyl_r), np.array(cyl_h), tuple(cyl_p),
+                     np.array(cap_a), np.array(cap_b), np.array(cap_r), tuple(cap_p))
+
+
+CLEARANCE = 0.006          # metres kept between a limb or stick and anything it does not play
+COLLISION_WEIGHT = 400.0   # residual per metre of penetration (the tip weighs 1000 per metre)
+
+
 class Solver:
     """Damped least-squares IK over one limb chain, torso fixed at the base pose."""
 
-    def __init__(self, skeleton: Skeleton, base: np.ndarray):
+    def __init__(self, skeleton: Skeleton, base: np.ndarray, obstacles: Obstacles | None = None):
         self.sk = skeleton
         self.base = base
+        self.obstacles = obstacles
         self.parents = skeleton.parents
         self.offsets = skeleton.offsets
         self.lower, self.upper = skeleton.lower, skeleton.upper
@@ -111,8 +179,46 @@ class Solver:
         d = toe[:3, 3] - ankle[:3, 3]
         return toe[:3, 3].copy(), d / np.linalg.norm(d)
 
+    def samples(self, limb: str, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Points along the limb (and stick), their radii, and whether each may touch the target."""
+        if limb in ("L", "R"):
+            e, w = world[self.sk.index(f"elbow.{limb}"), :3, 3], world[self.sk.index(f"wrist.{limb}"), :3, 3]
+            g = world[self.sk.index(f"grip.{limb}")]
+            tip = self.p.stick_tip
+            stick = transform_points(g, np.array([[0.0, -f * tip, 0.0] for f in (0.3, 0.5, 0.65, 0.8, 0.92, 1.0)]))
+            pts = np.concatenate([[e + (w - e) * f for f in (0.35, 0.7, 1.0)], [0.5 * (w + g[:3, 3]), g[:3, 3]],
+                                  stick])
+            radii = np.array([0.035, 0.032, 0.03, 0.04, 0.04] + [0.008] * 6)
+            may_touch = np.array([False] * 8 + [True] * 3)   # the stick's front part meets its piece
+            return pts, radii, may_touch
+        side = "L" if limb == "LF" else "R"
+        hip, knee = world[self.sk.index(f"hip.{side}"), :3, 3], world[self.sk.index(f"knee.{side}"), :3, 3]
+        ankle = world[self.sk.index(f"ankle.{side}"), :3, 3]
+        pts = np.array([hip + (knee - hip) * 0.7, knee, knee + (ankle - knee) * 0.4, knee + (ankle - knee) * 0.8])
+        return pts, np.array([0.06, 0.055, 0.045, 0.04]), np.zeros(4, dtype=bool)
+
+    def penetration(self, limb: str, world: np.ndarray, target_piece: str) -> np.ndarray:
+        """Per sample point: how far (metres) it sinks into anything it should stay clear of."""
+        if self.obstacles is None:
+            return np.zeros(0)
+        pts, radii, may_touch = self.samples(limb, world)
+        d_cyl, d_cap = self.obstacles.distances(pts)
+        skip_c = np.array([p == target_piece for p in self.obstacles.cyl_piece])
+        skip_k = np.array([p == target_piece and limb in ("L", "R") for p in self.obstacles.cap_piece])
+        if limb in ("LF", "RF"):  # legs: the body proxies are the legs themselves
+            skip_k |= np.array([p == "" for p in self.obstacles.cap_piece])
+        else:  # the forearm may rest against the torso (a thinner proxy for it than for hand and stick)
+            torso = np.array([i == 0 and p == "" for i, p in enumerate(self.obstacles.cap_piece)])
+            d_cap = d_cap + np.where(torso[None] & (np.arange(len(pts)) < 3)[:, None], 0.02, 0.0)
+        d_cyl = np.where(skip_c[None] & may_touch[:, None], np.inf, d_cyl)
+        d_cyl = np.where(skip_c[None] & ~may_touch[:, None] & (np.arange(len(pts)) >= 8)[:, None], np.inf, d_cyl)
+        d_cap = np.where(skip_k[None], np.inf, d_cap)
+        d = np.minimum(d_cyl.min(axis=1, initial=np.inf), d_cap.min(axis=1, initial=np.inf))
+        return np.maximum(0.0, radii + CLEARANCE - d)
+
     def solve(self, limb: str, target: np.ndarray, direction: np.ndarray, start: np.ndarray,
-              reference: np.ndarray, weights: np.ndarray, dir_weight: float = 2.0) -> Pose:
+              reference: np.ndarray, weights: np.ndarray, dir_weight: float = 2.0,
+              target_piece: str = "") -> Pose:
         chain = [self.sk.index(n) for n in chain_of(limb)]
         lo, hi = self.lower[chain].ravel(), self.upper[chain].ravel()
         free = hi > lo
@@ -128,9 +234,11 @@ class Solver:
             return a
 
         def residual(x):
-            tip, d = self.effector(limb, self.world(full(x)))
+            world = self.world(full(x))
+            tip, d = self.effector(limb, world)
             return np.concatenate([(tip - target) * 1000.0, (d - direction) * dir_weight,
-                                   (x - ref) / 90.0 * w])
+                                   (x - ref) / 90.0 * w,
+                                   self.penetration(limb, world, target_piece) * COLLISION_WEIGHT])
 
         eps = 1e-6
         best = None
@@ -196,7 +304,7 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
     keep = keep or {}
     sk = skeleton_for(kit, proportions, grips)
     base = base_angles(sk)
-    solver = Solver(sk, base)
+    solver = Solver(sk, base, kit_obstacles(kit, sk, base))
     lib = PoseLibrary(skeleton=sk, base=base)
     world0 = solver.world(base)
     arm_w = np.array([1.5, 1.0, 0.4, 0.15])      # clavicle, shoulder, elbow, wrist: cost of moving
@@ -207,12 +315,14 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
                 shoulder = world0[sk.index(f"shoulder.{limb}"), :3, 3]
                 target = kit.hit_point(t)
                 d = _stick_direction(kit, t, shoulder)
-                down = solver.solve(limb, target, d, base, base, arm_w)
+                piece = kit.events[t].piece
+                down = solver.solve(limb, target, d, base, base, arm_w, target_piece=piece)
                 up_start = base.copy()
                 up_start[lib.chain_indices(limb)] = down.angles
                 up_target = target + kit.hit_normal(t) * stroke_height
                 d_up = _stick_direction(kit, t, shoulder, extra_up=UP_EXTRA_ANGLE)
-                up = solver.solve(limb, up_target, d_up, up_start, up_start, up_w, dir_weight=0.6)
+                up = solver.solve(limb, up_target, d_up, up_start, up_start, up_w, dir_weight=0.6,
+                                  target_piece=piece)
             else:
                 found = _pedal_of(kit, t, limb)
                 if found is None:
@@ -222,11 +332,11 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
                 board_dir /= np.linalg.norm(board_dir)
                 leg_w = np.array([1.0, 0.5, 0.2])
                 down = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_DOWN_DEG), board_dir,
-                                    base, base, leg_w, dir_weight=1.0)
+                                    base, base, leg_w, dir_weight=1.0, target_piece=kit.events[t].piece)
                 start = base.copy()
                 start[lib.chain_indices(limb)] = down.angles
                 up = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_UP_DEG, FOOT_LIFT),
-                                  board_dir, start, start, leg_w, dir_weight=1.0)
+                                  board_dir, start, start, leg_w, dir_weight=1.0, target_piece=kit.events[t].piece)
             lib.down[(limb, t)] = _kept(solver, keep, "down", limb, t, down, base) or down
             lib.up[(limb, t)] = _kept(solver, keep, "up", limb, t, up, base) or up
         lib.head[t] = look_at_angles(sk, base, world0, kit.hit_point(t))
@@ -300,7 +410,7 @@ def look_at_angles(sk: Skeleton, base: np.ndarray, world: np.ndarray, point: np.
 # library is solved again.
 
 POSES_DIR = Path(__file__).resolve().parents[2] / "poses"
-SOLVER_VERSION = "2"
+SOLVER_VERSION = "3"
 
 
 def library_key(kit: Kit, proportions: Proportions, stroke_height: float, grips: dict[str, str]) -> str:
@@ -335,8 +445,28 @@ def save_library(lib: PoseLibrary, kit: Kit, path: Path, key: str, profile: str 
                    for t, a in sorted(lib.head.items())}
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.part")
-    tmp.write_bytes(tomli_w.dumps(doc).encode())
+    tmp.write_text(_dump(doc))
     tmp.replace(path)
+
+
+def _dump(doc: dict) -> str:
+    """TOML with one line per joint, so a pose is easy to read and edit by hand."""
+    lines = []
+    for k, v in doc.items():
+        if not isinstance(v, dict):
+            lines.append(f"{k} = {tomli_w.dumps({'v': v})[4:].strip()}")
+    for section, table in doc.items():
+        if not isinstance(table, dict):
+            continue
+        for key, entry in table.items():
+            lines.append(f'\n[{section}."{key}"]')
+            for name, value in entry.items():
+                if isinstance(value, list):
+                    value = "[" + ", ".join(f"{x:.5f}".rstrip("0").rstrip(".") if x else "0.0" for x in value) + "]"
+                else:
+                    value = tomli_w.dumps({"v": value})[4:].strip()
+                lines.append(f'"{name}" = {value}' if "." in name else f"{name} = {value}")
+    return "\n".join(lines) + "\n"
 
 
 def read_library_file(path: Path) -> tuple[dict | None, dict[tuple[str, str, str], np.ndarray]]:
