@@ -183,7 +183,9 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
             levels.append(StrokeEvent(ev_times[i], t, float(ev_vel[i]), el, _ZERO1, _ONE1))
         idle = lib.idle[limb]
         if limb in ("L", "R"):
-            angles[:, chain] = build_track(strokes, idle, params.delta, params.a, ARM_SCRIPT).sample(times)
+            track = build_track(strokes, idle, params.delta, params.a, ARM_SCRIPT)
+            clear_travel(track, limb, lib, kit)
+            angles[:, chain] = track.sample(times)
             continue
         kicks = [e for e in strokes if e.type != "HIHATPEDAL" and kit.pieces[kit.events[e.type].piece].kind == "kick"]
         if limb == hat_foot and not kicks:
@@ -271,6 +273,71 @@ def _rot_x_frames(origin: np.ndarray, deg: np.ndarray) -> np.ndarray:
     M[:, :3, :3] = axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(deg))
     M[:, :3, 3] = origin
     return M
+
+
+TRAVEL_CHECKS = np.linspace(0.04, 0.96, 24)  # where along a segment the stick path is checked
+LIFT_STEPS = (0.15, 0.3, 0.5, 0.75, 1.0)     # extra lift (fractions of UP − DOWN) tried, in order
+
+
+def clear_travel(track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
+    """Raise stroke segments whose stick path would pass through a piece, until it clears.
+
+    Works on the key frames, so the result does not depend on how the motion is sampled: every
+    segment between two key frames is checked at a few points along it, against every piece but the
+    one struck at its ends; a segment that sinks the stick or hand into one gets a lift (a bump that
+    is zero at both ends, so contacts stay exact) towards the UP side, in growing steps, until it
+    clears. Returns how many segments were raised.
+    """
+    from mvrender.animation.poses import Solver, kit_obstacles
+    from mvrender.animation.strokes import DOWN_SEG, HOLD_SEG, UP_SEG
+
+    # a stroke that goes up and comes down on the same piece needs no check; moves between pieces do
+    moving = np.array([a != b for a, b in zip(track.types[:-1], track.types[1:])] if track.types else [])
+    between = np.zeros(len(track.times) - 1, dtype=bool)
+    between[:len(moving)] = moving
+    between |= np.r_[between[1:], False] | np.r_[False, between[:-1]]   # and the strokes either side
+    segs = np.flatnonzero((track.kinds[:-1] != HOLD_SEG) & between)
+    if len(segs) == 0:
+        return 0
+    cache = getattr(lib, "_solver_cache", None)
+    if cache is None or cache[0] is not kit:
+        cache = (kit, Solver(lib.skeleton, lib.base, kit_obstacles(kit, lib.skeleton, lib.base)))
+        lib._solver_cache = cache
+    solver = cache[1]
+    chain = lib.chain_indices(limb)
+    if track.diffs is None:
+        return 0
+    pieces = [kit.events[t].piece if t else "" for t in track.types] if track.types else [""] * len(track.times)
+    u = TRAVEL_CHECKS
+    s = u * u * (3 - 2 * u)
+    bump = 4 * u * (1 - u)
+    raised, pending, base_lift = 0, segs, track.lift.copy()
+    for extra in (0.0,) + LIFT_STEPS:
+        if len(pending) == 0:
+            break
+        if extra > 0:  # towards the UP poses of the segment's two strokes, in units of a full stroke
+            up = 0.5 * (track.diffs[pending] + track.diffs[pending + 1])
+            track.lift[pending] = base_lift[pending] + extra * up
+        a, b = track.poses[pending], track.poses[pending + 1]
+        poses = a[:, None] + (b - a)[:, None] * s[None, :, None, None] + \
+            track.lift[pending][:, None] * bump[None, :, None, None]
+        full = np.repeat(lib.base[None], poses.shape[0] * poses.shape[1], axis=0)
+        full[:, chain] = poses.reshape(-1, *poses.shape[2:])
+        world = forward_kinematics(lib.skeleton.parents, lib.skeleton.offsets, full)
+        allowed = []
+        for k in pending:  # the piece struck at a segment's end may be touched; travel touches none
+            if track.kinds[k] == DOWN_SEG:
+                allowed.append(pieces[k + 1])
+            elif track.kinds[k] == UP_SEG or pieces[k] == pieces[k + 1]:
+                allowed.append(pieces[k])
+            else:
+                allowed.append("")
+        depth = solver.penetration(limb, world, np.repeat(np.array(allowed, dtype=object), len(u)))
+        bad_seg = (depth.max(axis=1) > 0.004).reshape(len(pending), len(u)).any(axis=1)
+        if extra > 0:
+            raised += int((~bad_seg).sum())
+        pending = pending[bad_seg]
+    return raised
 
 
 _ZERO1 = np.zeros((1, 3))

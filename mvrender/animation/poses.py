@@ -20,7 +20,7 @@ import tomli_w
 from scipy.optimize import least_squares
 
 from mvrender.animation.kinematics import forward_kinematics, transform_points
-from mvrender.animation.kit import (FOOT_BALL_ON_BOARD, FOOTBOARD_DOWN_DEG, FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, Kit,
+from mvrender.animation.kit import (cymbal_top, FOOT_BALL_ON_BOARD, FOOTBOARD_DOWN_DEG, FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, Kit,
                                     rotation_x)
 from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skeleton, build_skeleton
 from mvrender.errors import KitError
@@ -87,16 +87,18 @@ class PoseLibrary:
 
 @dataclass(frozen=True)
 class Obstacles:
-    """Simple solid proxies of the kit and the body for the IK to keep out of.
+    """Solid proxies of the kit and the body for the IK (and the checks) to keep out of.
 
-    Capped cylinders (drums, cymbals as thin discs) and capsules (stands, torso, thighs), each with
-    the kit piece it belongs to ("" for the body), evaluated as signed distances in a vectorised way.
+    Drums are solid cylinders below their head plus a hoop ring above it; cymbals are thin shells that
+    follow the real lathe profile (``cymbal_top``); stands, the torso and the thighs are capsules.
+    Each carries the kit piece it belongs to ("" for the body). Signed distances are vectorised.
     """
 
     cyl_c: np.ndarray      # (C, 3) centres (on the playing surface)
     cyl_n: np.ndarray      # (C, 3) unit axes
-    cyl_r: np.ndarray      # (C,) radii
+    cyl_r: np.ndarray      # (C, 2) inner, outer radius (inner 0: solid)
     cyl_h: np.ndarray      # (C, 2) extent along the axis from the centre
+    cyl_shell: np.ndarray  # (C,) cymbal diameter for a cymbal shell (its profile), 0 for a cylinder
     cyl_piece: tuple[str, ...]
     cap_a: np.ndarray      # (K, 3)
     cap_b: np.ndarray      # (K, 3)
@@ -104,12 +106,18 @@ class Obstacles:
     cap_piece: tuple[str, ...]
 
     def distances(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Signed distances (P, C) to the cylinders and (P, K) to the capsules."""
+        """Signed distances (P, C) to the cylinders and shells and (P, K) to the capsules, metres."""
         q = pts[:, None, :] - self.cyl_c[None]
         h = np.einsum("pcj,cj->pc", q, self.cyl_n)
         rho = np.linalg.norm(q - h[..., None] * self.cyl_n[None], axis=-1)
-        mid, half = self.cyl_h.mean(axis=1), 0.5 * (self.cyl_h[:, 1] - self.cyl_h[:, 0])
-        dx, dy = rho - self.cyl_r, np.abs(h - mid) - half
+        shell = self.cyl_shell > 0
+        top = np.where(shell[None], cymbal_top(np.where(shell, self.cyl_shell, 1.0)[None],
+                                               np.minimum(rho, 0.5 * np.where(shell, self.cyl_shell, 1.0)[None])),
+                       0.0)
+        lo = np.where(shell[None], top + self.cyl_h[None, :, 0], self.cyl_h[None, :, 0])
+        hi = np.where(shell[None], top + self.cyl_h[None, :, 1], self.cyl_h[None, :, 1])
+        dy = np.abs(h - 0.5 * (lo + hi)) - 0.5 * (hi - lo)
+        dx = np.maximum(rho - self.cyl_r[None, :, 1], self.cyl_r[None, :, 0] - rho)
         d_cyl = np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + np.minimum(np.maximum(dx, dy), 0)
         ab = self.cap_b - self.cap_a
         t = np.clip(np.einsum("pkj,kj->pk", pts[:, None] - self.cap_a[None], ab) / np.sum(ab * ab, -1), 0, 1)
@@ -119,33 +127,31 @@ class Obstacles:
 
 
 def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
-    cyl_c, cyl_n, cyl_r, cyl_h, cyl_p = [], [], [], [], []
-    cap_a, cap_b, cap_r, cap_p = [], [], [], []
+    cyl: list[tuple] = []
+    cap: list[tuple] = []
     for name, pc in kit.pieces.items():
         m = kit.piece_world(name)
         c, n, R = m[:3, 3], m[:3, 1], 0.5 * pc.diameter
         if pc.kind in ("cymbal", "hihat"):
-            lo = -0.035 if pc.kind == "hihat" else -0.02
-            cyl_c.append(c), cyl_n.append(n), cyl_r.append(R), cyl_h.append((lo, 0.012)), cyl_p.append(name)
+            below = 0.03 if pc.kind == "hihat" else 0.004      # the hi-hat's bottom cymbal sits below
+            cyl.append((c, n, (0.0, R), (-below, 0.001), pc.diameter, name))
             if pc.kind == "hihat":  # clutch and pull rod above the top cymbal
-                cap_a.append(c), cap_b.append(c + 0.10 * n), cap_r.append(0.014), cap_p.append(name)
+                cap.append((c, c + 0.10 * n, 0.014, name))
             if pc.stand:
-                cap_a.append(np.array([c[0], 0.0, c[2]])), cap_b.append(c - 0.03 * n), cap_r.append(0.014)
-                cap_p.append(name)
+                cap.append((np.array([c[0], 0.0, c[2]]), c - 0.03 * n, 0.014, name))
         else:
             depth = pc.depth or 0.1
-            cyl_c.append(c), cyl_n.append(n), cyl_r.append(R + 0.012), cyl_h.append((-depth, 0.014))
-            cyl_p.append(name)
+            cyl.append((c, n, (0.0, R + 0.004), (-depth, 0.0), 0.0, name))            # shell under the head
+            cyl.append((c, n, (R - 0.006, R + 0.012), (0.0, 0.014), 0.0, name))        # the hoop
     world = forward_kinematics(skeleton.parents, skeleton.offsets, base[None])[0]
     at = lambda j: world[skeleton.index(j), :3, 3]  # noqa: E731
-    pr = skeleton.proportions
-    k = pr.thigh / 0.45
-    cap_a.append(at("pelvis")), cap_b.append(at("neck") - np.array([0, 0.05, 0])), cap_r.append(0.12 * k)
-    cap_p.append("")
+    k = skeleton.proportions.thigh / 0.45
+    cap.append((at("pelvis"), at("neck") - np.array([0, 0.05, 0]), 0.12 * k, ""))
     for side in ("L", "R"):
-        cap_a.append(at(f"hip.{side}")), cap_b.append(at(f"knee.{side}")), cap_r.append(0.085 * k), cap_p.append("")
-    return Obstacles(np.array(cyl_c), np.array(cyl_n), np.array(cyl_r), np.array(cyl_h), tuple(cyl_p),
-                     np.array(cap_a), np.array(cap_b), np.array(cap_r), tuple(cap_p))
+        cap.append((at(f"hip.{side}"), at(f"knee.{side}"), 0.085 * k, ""))
+    col = lambda rows, i: np.array([r[i] for r in rows], dtype=np.float64)  # noqa: E731
+    return Obstacles(col(cyl, 0), col(cyl, 1), col(cyl, 2), col(cyl, 3), col(cyl, 4), tuple(r[5] for r in cyl),
+                     col(cap, 0), col(cap, 1), col(cap, 2), tuple(r[3] for r in cap))
 
 
 CLEARANCE = 0.006          # metres kept between a limb or stick and anything it does not play
@@ -180,41 +186,61 @@ class Solver:
         return toe[:3, 3].copy(), d / np.linalg.norm(d)
 
     def samples(self, limb: str, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Points along the limb (and stick), their radii, and whether each may touch the target."""
+        """Points along the limb (and stick) for world (..., J, 4, 4) → (..., P, 3), their radii (P,),
+        and whether each may touch the piece being struck (P,)."""
         if limb in ("L", "R"):
-            e, w = world[self.sk.index(f"elbow.{limb}"), :3, 3], world[self.sk.index(f"wrist.{limb}"), :3, 3]
-            g = world[self.sk.index(f"grip.{limb}")]
-            tip = self.p.stick_tip
-            stick = transform_points(g, np.array([[0.0, -f * tip, 0.0] for f in (0.3, 0.5, 0.65, 0.8, 0.92, 1.0)]))
-            pts = np.concatenate([[e + (w - e) * f for f in (0.35, 0.7, 1.0)], [0.5 * (w + g[:3, 3]), g[:3, 3]],
-                                  stick])
+            e = world[..., self.sk.index(f"elbow.{limb}"), :3, 3]
+            w = world[..., self.sk.index(f"wrist.{limb}"), :3, 3]
+            g = world[..., self.sk.index(f"grip.{limb}"), :, :]
+            fr = np.array([0.3, 0.5, 0.65, 0.8, 0.92, 1.0])
+            local = np.stack([np.zeros_like(fr), -fr * self.p.stick_tip, np.zeros_like(fr)], -1)  # (6, 3)
+            stick = np.einsum("...ij,pj->...pi", g[..., :3, :3], local) + g[..., None, :3, 3]
+            arm = [e + (w - e) * f for f in (0.35, 0.7, 1.0)] + [0.5 * (w + g[..., :3, 3]), g[..., :3, 3]]
+            pts = np.concatenate([np.stack(arm, -2), stick], -2)
             radii = np.array([0.035, 0.032, 0.03, 0.04, 0.04] + [0.008] * 6)
             may_touch = np.array([False] * 8 + [True] * 3)   # the stick's front part meets its piece
             return pts, radii, may_touch
         side = "L" if limb == "LF" else "R"
-        hip, knee = world[self.sk.index(f"hip.{side}"), :3, 3], world[self.sk.index(f"knee.{side}"), :3, 3]
-        ankle = world[self.sk.index(f"ankle.{side}"), :3, 3]
-        pts = np.array([hip + (knee - hip) * 0.7, knee, knee + (ankle - knee) * 0.4, knee + (ankle - knee) * 0.8])
+        hip = world[..., self.sk.index(f"hip.{side}"), :3, 3]
+        knee = world[..., self.sk.index(f"knee.{side}"), :3, 3]
+        ankle = world[..., self.sk.index(f"ankle.{side}"), :3, 3]
+        pts = np.stack([hip + (knee - hip) * 0.7, knee, knee + (ankle - knee) * 0.4, knee + (ankle - knee) * 0.8], -2)
         return pts, np.array([0.06, 0.055, 0.045, 0.04]), np.zeros(4, dtype=bool)
 
-    def penetration(self, limb: str, world: np.ndarray, target_piece: str) -> np.ndarray:
-        """Per sample point: how far (metres) it sinks into anything it should stay clear of."""
+    def penetration(self, limb: str, world: np.ndarray, target_piece) -> np.ndarray:
+        """How far (metres) each sample point sinks into anything it should stay clear of.
+
+        world: (J, 4, 4) or (N, J, 4, 4); target_piece: the piece being struck ("" for none), one per
+        pose when batched. Returns (P,) or (N, P).
+        """
         if self.obstacles is None:
             return np.zeros(0)
-        pts, radii, may_touch = self.samples(limb, world)
-        d_cyl, d_cap = self.obstacles.distances(pts)
-        skip_c = np.array([p == target_piece for p in self.obstacles.cyl_piece])
-        skip_k = np.array([p == target_piece and limb in ("L", "R") for p in self.obstacles.cap_piece])
+        single = world.ndim == 3
+        world = world[None] if single else world
+        n = world.shape[0]
+        targets = np.array([target_piece] * n if isinstance(target_piece, str) else list(target_piece), dtype=object)
+        pts, radii, may_touch = self.samples(limb, world)            # (N, P, 3)
+        P = pts.shape[1]
+        d_cyl, d_cap = self.obstacles.distances(pts.reshape(-1, 3))
+        d_cyl, d_cap = d_cyl.reshape(n, P, -1), d_cap.reshape(n, P, -1)
+        cyl_piece = np.array(self.obstacles.cyl_piece, dtype=object)
+        cap_piece = np.array(self.obstacles.cap_piece, dtype=object)
+        own_c = (cyl_piece[None, :] == targets[:, None])[:, None, :]          # (N, 1, C)
+        own_k = (cap_piece[None, :] == targets[:, None])[:, None, :]
+        body = (cap_piece == "")[None, None, :]
+        idx = np.arange(P)[None, :, None]
         if limb in ("LF", "RF"):  # legs: the body proxies are the legs themselves
-            skip_k |= np.array([p == "" for p in self.obstacles.cap_piece])
+            d_cap = np.where(body, np.inf, d_cap)
         else:  # the forearm may rest against the torso (a thinner proxy for it than for hand and stick)
-            torso = np.array([i == 0 and p == "" for i, p in enumerate(self.obstacles.cap_piece)])
-            d_cap = d_cap + np.where(torso[None] & (np.arange(len(pts)) < 3)[:, None], 0.02, 0.0)
-        d_cyl = np.where(skip_c[None] & may_touch[:, None], np.inf, d_cyl)
-        d_cyl = np.where(skip_c[None] & ~may_touch[:, None] & (np.arange(len(pts)) >= 8)[:, None], np.inf, d_cyl)
-        d_cap = np.where(skip_k[None], np.inf, d_cap)
-        d = np.minimum(d_cyl.min(axis=1, initial=np.inf), d_cap.min(axis=1, initial=np.inf))
-        return np.maximum(0.0, radii + CLEARANCE - d)
+            torso = np.zeros(len(cap_piece), dtype=bool)
+            torso[np.flatnonzero(cap_piece == "")[:1]] = True
+            d_cap = d_cap + np.where(torso[None, None, :] & (idx < 3), 0.02, 0.0)
+            d_cap = np.where(own_k, np.inf, d_cap)
+        # the stick (not the hand) may touch the piece it strikes
+        d_cyl = np.where(own_c & (idx >= 5), np.inf, d_cyl)
+        d = np.minimum(d_cyl.min(axis=2, initial=np.inf), d_cap.min(axis=2, initial=np.inf))
+        out = np.maximum(0.0, radii[None] + CLEARANCE - d)
+        return out[0] if single else out
 
     def solve(self, limb: str, target: np.ndarray, direction: np.ndarray, start: np.ndarray,
               reference: np.ndarray, weights: np.ndarray, dir_weight: float = 2.0,

@@ -56,6 +56,8 @@ class Track:
     kinds: np.ndarray
     lift: np.ndarray
     script: dict[int, tuple[float, ...]]
+    types: tuple[str, ...] = ()     # per key: the event type of the stroke it belongs to ("" for idle)
+    diffs: np.ndarray | None = None  # per key: UP − DOWN of that stroke (K, C, 3), zeros for idle
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Poses at times ``t`` (T,) → (T, C, 3) degrees."""
@@ -79,7 +81,7 @@ class Track:
                               np.where(kind[:, None] == HOLD_SEG, 0.0, s * s * (3.0 - 2.0 * s))))
         a, b = self.poses[k], self.poses[k + 1]
         out = a + (b - a) * f[:, :, None]
-        bump = np.where(kind == TRAVEL_SEG, 4.0 * u * (1.0 - u), 0.0)
+        bump = np.where(kind == HOLD_SEG, 0.0, 4.0 * u * (1.0 - u))
         out += self.lift[k] * bump[:, None, None]
         before = t < self.times[0]
         after = t > self.times[-1]
@@ -97,16 +99,22 @@ def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: fl
     poses: list[np.ndarray] = []
     kinds: list[int] = []
     lifts: list[np.ndarray] = []
+    types: list[str] = []
+    diffs: list[np.ndarray] = []
     zero = np.zeros((C, 3))
+    current: list = ["", zero]
 
-    def key(t, pose, kind, lift=zero):
+    def key(t, pose, kind, lift=zero, owner=None):
         times.append(t)
         poses.append(pose)
         kinds.append(kind)
         lifts.append(lift)
+        e_own = owner if owner is not None else None
+        types.append(e_own.type if e_own is not None else current[0])
+        diffs.append(e_own.diff if e_own is not None else current[1])
 
     if not events:
-        return Track(np.array([0.0]), idle[None].copy(), np.array([HOLD_SEG]), zero[None], script)
+        return Track(np.array([0.0]), idle[None].copy(), np.array([HOLD_SEG]), zero[None], script, ("",))
     first = events[0]
     t_start = first.time_s - delta
     key(min(0.0, t_start - 0.5), idle, HOLD_SEG if t_start - 0.5 > 0.0 else TRAVEL_SEG)
@@ -114,8 +122,9 @@ def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: fl
         key(t_start - 0.5, idle, TRAVEL_SEG)
     for i, e in enumerate(events):
         nxt = events[i + 1] if i + 1 < len(events) else None
+        current[:] = [e.type, e.diff]
         if i == 0:
-            key(e.time_s - delta, e.down + e.velocity * e.diff, DOWN_SEG)
+            key(e.time_s - delta, e.down + e.velocity * e.diff, DOWN_SEG, owner=e)
         key(e.time_s, e.down, UP_SEG)
         if nxt is None:
             key(e.time_s + delta, e.down + e.velocity * e.el * e.diff, TRAVEL_SEG)
@@ -127,7 +136,7 @@ def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: fl
         if gap < 2.0 * delta:
             if nxt.type == e.type:
                 height = min(1.0, gap / (2.0 * delta)) * max(e.velocity * e.el, nxt.velocity)
-                key(e.time_s + 0.5 * gap, e.down + height * e.diff, DOWN_SEG)
+                key(e.time_s + 0.5 * gap, e.down + height * e.diff, DOWN_SEG, owner=nxt)
                 continue
             t_after = e.time_s + 0.5 * (1.0 - a) * gap
             t_before = nxt.time_s - 0.5 * (1.0 - a) * gap
@@ -137,13 +146,14 @@ def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: fl
         if t_before - t_after > REST_GAP:
             hover = nxt.down + HOVER * nxt.diff
             key(t_after, after, TRAVEL_SEG, lift)
-            key(t_after + 0.45, hover, HOLD_SEG)
-            key(t_before - 0.3, hover, TRAVEL_SEG)
-            key(t_before, before, DOWN_SEG)
+            key(t_after + 0.45, hover, HOLD_SEG, owner=nxt)
+            key(t_before - 0.3, hover, TRAVEL_SEG, owner=nxt)
+            key(t_before, before, DOWN_SEG, owner=nxt)
         else:
             key(t_after, after, TRAVEL_SEG, lift)
-            key(t_before, before, DOWN_SEG)
-    return Track(np.array(times), np.array(poses), np.array(kinds), np.array(lifts), script)
+            key(t_before, before, DOWN_SEG, owner=nxt)
+    return Track(np.array(times), np.array(poses), np.array(kinds), np.array(lifts), script, tuple(types),
+                 np.array(diffs))
 
 
 def _lift(after: np.ndarray, before: np.ndarray, e: StrokeEvent, nxt: StrokeEvent) -> np.ndarray:

@@ -103,3 +103,32 @@ def test_cymbal_swings_after_hit_and_hihat_closes_under_left_foot(kit, lib, tmp_
     top_y = m.part("hihat.top")[:, 1, 3]
     assert top_y[2] > top_y[3] + 0.01     # open at the open hit, closed under the pedal
     assert top_y[4] == pytest.approx(top_y[3], abs=1e-4)
+
+
+STICK_CLEARANCE_TOLERANCE = 3e-3   # metres a tip may graze a proxy surface (hoop edges) between hits
+CONTACT_WINDOW = 0.04              # seconds around a hit in which the tip may touch the piece it strikes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [p for p in FILES if "tricky" not in str(p)], ids=lambda p: p.name)
+def test_stick_tips_stay_out_of_pieces_between_hits(path, kit, lib):
+    """Between consecutive hits of a hand, its stick tip stays above every surface it is not striking."""
+    from mvrender.animation.poses import kit_obstacles
+
+    reading = read_performance(path, kit, "optimal")
+    times = frame_times(reading.performance.duration_s, 60.0)
+    m = animate(reading, kit, times, lib)
+    obs = kit_obstacles(kit, lib.skeleton, lib.base)
+    for side in ("L", "R"):
+        d, _ = obs.distances(m.site(f"stick_tip.{side}").astype(np.float64))
+        mine = m.events[m.events["limb"] == side]
+        for c, piece in enumerate(obs.cyl_piece):
+            hits = np.array([e["time_s"] for e in mine if kit.events[e["type"]].piece == piece])
+            near = np.zeros(len(times), dtype=bool)
+            if len(hits):
+                k = np.searchsorted(hits, times)
+                gap = np.minimum(np.abs(times - hits[np.clip(k, 0, len(hits) - 1)]),
+                                 np.abs(times - hits[np.clip(k - 1, 0, len(hits) - 1)]))
+                near = gap < CONTACT_WINDOW
+            inside = (d[:, c] < -STICK_CLEARANCE_TOLERANCE) & ~near
+            assert not inside.any(), (side, piece, times[inside][:5], d[inside, c].min())
