@@ -292,7 +292,7 @@ def clear_travel(track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
     from mvrender.animation.strokes import DOWN_SEG, HOLD_SEG, UP_SEG
 
     # a stroke that goes up and comes down on the same piece needs no check; moves between pieces do
-    moving = np.array([a != b for a, b in zip(track.types[:-1], track.types[1:])] if track.types else [])
+    moving = np.array([a != b for a, b in zip(track.types[:-1], track.types[1:])], dtype=bool)
     between = np.zeros(len(track.times) - 1, dtype=bool)
     between[:len(moving)] = moving
     between |= np.r_[between[1:], False] | np.r_[False, between[:-1]]   # and the strokes either side
@@ -307,7 +307,7 @@ def clear_travel(track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
     chain = lib.chain_indices(limb)
     if track.diffs is None:
         return 0
-    pieces = [kit.events[t].piece if t else "" for t in track.types] if track.types else [""] * len(track.times)
+    pieces = [kit.events[t].piece if t else "" for t in track.types]
     u = TRAVEL_CHECKS
     s = u * u * (3 - 2 * u)
     bump = 4 * u * (1 - u)

@@ -143,6 +143,7 @@ def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
             depth = pc.depth or 0.1
             cyl.append((c, n, (0.0, R + 0.004), (-depth, 0.0), 0.0, name))            # shell under the head
             cyl.append((c, n, (R - 0.006, R + 0.012), (0.0, 0.014), 0.0, name))        # the hoop
+            cyl.append((c, n, (0.0, R + 0.012), (-depth - 0.03, -depth), 0.0, name))   # bottom hoop, stand
     world = forward_kinematics(skeleton.parents, skeleton.offsets, base[None])[0]
     at = lambda j: world[skeleton.index(j), :3, 3]  # noqa: E731
     k = skeleton.proportions.thigh / 0.45
@@ -231,10 +232,7 @@ class Solver:
         idx = np.arange(P)[None, :, None]
         if limb in ("LF", "RF"):  # legs: the body proxies are the legs themselves
             d_cap = np.where(body, np.inf, d_cap)
-        else:  # the forearm may rest against the torso (a thinner proxy for it than for hand and stick)
-            torso = np.zeros(len(cap_piece), dtype=bool)
-            torso[np.flatnonzero(cap_piece == "")[:1]] = True
-            d_cap = d_cap + np.where(torso[None, None, :] & (idx < 3), 0.02, 0.0)
+        else:
             d_cap = np.where(own_k, np.inf, d_cap)
         # the stick (not the hand) may touch the piece it strikes
         d_cyl = np.where(own_c & (idx >= 5), np.inf, d_cyl)
@@ -436,7 +434,7 @@ def look_at_angles(sk: Skeleton, base: np.ndarray, world: np.ndarray, point: np.
 # library is solved again.
 
 POSES_DIR = Path(__file__).resolve().parents[2] / "poses"
-SOLVER_VERSION = "3"
+SOLVER_VERSION = "4"
 
 
 def library_key(kit: Kit, proportions: Proportions, stroke_height: float, grips: dict[str, str]) -> str:

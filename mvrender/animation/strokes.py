@@ -128,6 +128,7 @@ def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: fl
         key(e.time_s, e.down, UP_SEG)
         if nxt is None:
             key(e.time_s + delta, e.down + e.velocity * e.el * e.diff, TRAVEL_SEG)
+            current[:] = ["", e.diff]   # back to idle: a move away from the piece
             key(e.time_s + delta + 0.6, idle, HOLD_SEG)
             break
         gap = nxt.time_s - e.time_s
