@@ -109,13 +109,15 @@ class Obstacles:
         """Signed distances (P, C) to the cylinders and shells and (P, K) to the capsules, metres."""
         q = pts[:, None, :] - self.cyl_c[None]
         h = np.einsum("pcj,cj->pc", q, self.cyl_n)
-        rho = np.linalg.norm(q - h[..., None] * self.cyl_n[None], axis=-1)
-        shell = self.cyl_shell > 0
-        top = np.where(shell[None], cymbal_top(np.where(shell, self.cyl_shell, 1.0)[None],
-                                               np.minimum(rho, 0.5 * np.where(shell, self.cyl_shell, 1.0)[None])),
-                       0.0)
-        lo = np.where(shell[None], top + self.cyl_h[None, :, 0], self.cyl_h[None, :, 0])
-        hi = np.where(shell[None], top + self.cyl_h[None, :, 1], self.cyl_h[None, :, 1])
+        rho = np.sqrt(np.maximum(np.einsum("pcj,pcj->pc", q, q) - h * h, 0.0))
+        lo = np.broadcast_to(self.cyl_h[None, :, 0], h.shape).copy()
+        hi = np.broadcast_to(self.cyl_h[None, :, 1], h.shape).copy()
+        shell = np.flatnonzero(self.cyl_shell > 0)
+        if len(shell):  # cymbals: the slab follows the lathe profile
+            d = self.cyl_shell[shell][None]
+            top = cymbal_top(d, np.minimum(rho[:, shell], 0.5 * d))
+            lo[:, shell] += top
+            hi[:, shell] += top
         dy = np.abs(h - 0.5 * (lo + hi)) - 0.5 * (hi - lo)
         dx = np.maximum(rho - self.cyl_r[None, :, 1], self.cyl_r[None, :, 0] - rho)
         d_cyl = np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + np.minimum(np.maximum(dx, dy), 0)
