@@ -55,13 +55,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override one config key, e.g. --set camera.fov=35 (repeatable)")
     r.add_argument("-o", "--output", type=Path, default=None, help="output MP4 (default out/<song>.mp4)")
     r.add_argument("--frames", type=_frames_arg, default=None, metavar="A:B", help="render frames A..B-1 only")
-    r.add_argument("--workers", type=int, default=1, help="render processes (default 1)")
-    r.add_argument("--executor", default="local", choices=("local",), help="where frames render")
+    r.add_argument("--executor", default="local", choices=("local", "ray"),
+                   help="where frames render: worker processes here (default) or a Ray cluster")
+    r.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local: render processes (default 2 on a multi-core machine when 48+ frames are to "
+                        "render, else 1); ray: actors (default: as many as the cluster's CPUs allow)")
+    r.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="local: render threads per worker (default: the cores split among the workers)")
+    r.add_argument("--address", default=None, metavar="ADDR",
+                   help="ray: auto (the cluster started here by `ray start`), ray://host:10001 (Ray Client) "
+                        "or host:6379; default: start a Ray instance on this machine (127.0.0.1 only)")
+    r.add_argument("--ray-cpus-per-actor", type=float, default=2.0, metavar="N",
+                   help="ray: CPUs (and render threads) per actor (default 2)")
+    r.add_argument("--ray-gpus-per-actor", type=float, default=0.0, metavar="N",
+                   help="ray: GPUs per actor, for the cuda variant (fractions share a GPU; default 0)")
     r.add_argument("--work-dir", type=Path, default=None, help="frames and manifest (default out/<name>.frames)")
-    r.add_argument("--resume", action="store_true", default=True,
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--resume", dest="resume", action="store_true", default=True,
                    help="skip frames already rendered for the same inputs (the default)")
-    r.add_argument("--force", action="store_true", help="overwrite the output and start the frames over")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.add_argument("--no-resume", dest="resume", action="store_false",
+                   help="render every frame again (the inputs must still match, or --force)")
+    r.add_argument("--force", action="store_true",
+                   help="overwrite an existing output; discard frames rendered from other inputs")
+    r.add_argument("--quiet", action="store_true", help="no progress output (for logs)")
 
     m = sub.add_parser("motion", help="the animation stage only: write the Motion .npz")
     _common_midi(m)
@@ -73,19 +89,29 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="what was read: events per type and limb, dropped notes, warnings")
     _common_midi(c)
     c.add_argument("--json", action="store_true", help="machine-readable output")
+    c.add_argument("--cuts", action="store_true", help="print the auto-director's cut list for --config")
+    c.add_argument("--config", default="preview", help="render preset whose [camera.director] plans the cuts")
+    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (repeatable)")
 
     s = sub.add_parser("still", help="render one frame, for config tweaks")
     _common_midi(s)
     s.add_argument("--time", type=float, required=True, help="seconds into the song")
-    s.add_argument("--config", default="preview")
-    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    s.add_argument("-o", "--output", type=Path, required=True, help=".png or .exr")
+    s.add_argument("--config", default="preview", help="render preset in configs/ or a .toml (default preview)")
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key, e.g. --set camera.fov=35 (repeatable)")
+    s.add_argument("-o", "--output", type=Path, required=True,
+                   help=".png (tonemapped sRGB) or .exr (linear, for `mvrender compare`)")
 
-    cp = sub.add_parser("compare", help="regression metric (relative MSE) between two renders + diff image")
-    cp.add_argument("a", type=Path)
+    cp = sub.add_parser("compare", help="regression metrics (relative MSE, SSIM) of a render against a "
+                                         "reference + a false-colour diff image")
+    cp.add_argument("a", type=Path, help="the new render (.exr or .png)")
     cp.add_argument("b", type=Path, help="the reference")
     cp.add_argument("--diff", type=Path, default=None, help="write a false-colour difference image (.png)")
-    cp.add_argument("--tolerance", type=float, default=None, help="exit 1 when relMSE exceeds this")
+    cp.add_argument("--metric", choices=("relmse", "dssim"), default="relmse",
+                    help="what --tolerance bounds: relmse (linear relative MSE, the default) or dssim (1 - SSIM)")
+    cp.add_argument("--tolerance", type=float, default=None,
+                    help="exit 1 when the metric exceeds this (e.g. 2e-3 for relmse)")
 
     d = sub.add_parser("demo", help="render the bundled demo song to out/demo.mp4")
     d.add_argument("--config", default="preview")
@@ -182,6 +208,8 @@ def check_report(kit, reading) -> dict:
 def cmd_check(args) -> int:
     warnings.simplefilter("ignore", RuntimeWarning)  # the report lists them
     kit, reading, _ = _reading(args)
+    if args.cuts:
+        return _print_cuts(args, kit, reading)
     rep = check_report(kit, reading)
     if args.json:
         print(json.dumps(rep, indent=1))
@@ -204,22 +232,64 @@ def cmd_check(args) -> int:
 
 
 def cmd_render(args) -> int:
+    import signal
+
     from mvrender.video.render import render_song
 
-    render_song(midi=args.midi, audio=args.audio, no_audio=args.no_audio, audio_offset=args.audio_offset,
-                kit_name=args.kit, hands=args.hands, config=args.config, overrides=args.overrides,
-                output=args.output, frames=args.frames, work_dir=args.work_dir, force=args.force,
-                quiet=args.quiet, drum_channel=args.drum_channel, track=args.track, sequence=args.sequence,
-                profile=args.profile)
+    def _stop(signum, frame):  # SIGTERM (a scheduler, `kill`) stops like Ctrl-C: workers end, frames stay
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _stop)
+    try:
+        render_song(midi=args.midi, audio=args.audio, no_audio=args.no_audio, audio_offset=args.audio_offset,
+                    kit_name=args.kit, hands=args.hands, config=args.config, overrides=args.overrides,
+                    output=args.output, frames=args.frames, work_dir=args.work_dir, force=args.force,
+                    quiet=args.quiet, drum_channel=args.drum_channel, track=args.track, sequence=args.sequence,
+                    profile=args.profile, resume=args.resume, executor=args.executor, workers=args.workers,
+                    threads=args.threads, address=args.address, ray_cpus_per_actor=args.ray_cpus_per_actor,
+                    ray_gpus_per_actor=args.ray_gpus_per_actor)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return 0
+
+
+def _print_cuts(args, kit, reading) -> int:
+    """`check --cuts`: the director's shot list (what camera.rig = "auto" renders)."""
+    from mvrender.config import load_config
+    from mvrender.scene.director import SongGrid, events_array, format_cuts, plan_shots
+
+    cfg = load_config(args.config, args.overrides)
+    grid = SongGrid.from_midi(reading.midi)
+    events = events_array(reading.performance)
+    shots = plan_shots(events, grid, kit, cfg.camera)
+    end = reading.performance.duration_s
+    d = cfg.camera.director
+    if args.json:
+        rows = []
+        for s in shots:
+            bar, beat = grid.bar_beat(s.start_s)
+            rows.append({"start_s": round(s.start_s, 4), "bar": bar, "beat": round(beat, 3), "rig": s.rig,
+                         "why": s.reason})
+        print(json.dumps(rows, indent=1))
+        return 0
+    print(f"{reading.midi.path}: {len(shots)} shots, {len(shots) - 1} cuts over {end:.2f} s"
+          f" (phrase {d.phrase_bars} bars, cuts at least {d.min_shot_bars:g} bar apart; rigs {', '.join(d.rigs)})")
+    if cfg.camera.rig != "auto":
+        print(f"note: {cfg.name} renders with camera.rig = {cfg.camera.rig!r}; --set camera.rig=auto uses these cuts")
+    for line in format_cuts(shots, grid):
+        print(line)
     return 0
 
 
 def cmd_still(args) -> int:
-    from mvrender.video.render import render_still
+    from mvrender.animation.poses import pose_library
+    from mvrender.config import load_config
+    from mvrender.video.frames import render_still
 
-    render_still(midi=args.midi, time_s=args.time, kit_name=args.kit, hands=args.hands, config=args.config,
-                 overrides=args.overrides, output=args.output, drum_channel=args.drum_channel,
-                 track=args.track, sequence=args.sequence, profile=args.profile)
+    cfg = load_config(args.config, args.overrides)
+    kit, reading, profile = _reading(args)
+    out = render_still(reading, kit, pose_library(kit, profile), cfg, args.time, args.output)
+    print(f"wrote {out}")
     return 0
 
 
@@ -252,12 +322,15 @@ def cmd_poses(args) -> int:
 def cmd_compare(args) -> int:
     from mvrender.video.compare import compare_files
 
-    value = compare_files(args.a, args.b, args.diff)
+    result = compare_files(args.a, args.b, args.diff)
     verdict = ""
+    failed = args.tolerance is not None and result.value(args.metric) > args.tolerance
     if args.tolerance is not None:
-        verdict = " (within tolerance)" if value <= args.tolerance else f" (exceeds tolerance {args.tolerance:g})"
-    print(f"relMSE {value:.6g}{verdict}")
-    return 1 if args.tolerance is not None and value > args.tolerance else 0
+        verdict = f"  {args.metric} {'exceeds' if failed else 'within'} tolerance {args.tolerance:g}"
+    print(f"{result}{verdict}")
+    if args.diff is not None:
+        print(f"wrote {args.diff}")
+    return 1 if failed else 0
 
 
 COMMANDS = {"compare": cmd_compare, "render": cmd_render, "motion": cmd_motion, "check": cmd_check, "still": cmd_still,

@@ -1,36 +1,65 @@
-"""Render configuration: typed, validated, frozen; layered defaults < preset file < ``--set``.
+"""Render configuration: typed, validated, frozen; layered defaults < preset file(s) < ``--set``.
 
-A preset is ``configs/<name>.toml`` (or a path). ``--set camera.fov=35`` overrides one key; the value is
-read as a TOML value (numbers, booleans, strings, arrays), falling back to a plain string.
+A preset is ``configs/<name>.toml`` (or a path). A preset may start from another one with
+``extends = "preview"`` (tables merge key by key, the extending file wins). ``--set camera.fov=35``
+overrides one key; the value is read as a TOML value (numbers, booleans, strings, arrays), falling
+back to a plain string.
+
+Every problem is one line naming the file, the key path and what is allowed, e.g.
+``configs/x.toml: camera.fov: 260 is out of range 1..179``.
 """
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import pydantic
 
 from mvrender.errors import ConfigError
-from mvrender.tomlio import Frozen, read_toml, validate
+from mvrender.tomlio import Frozen, key_path, read_toml, validate
 
 CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
 
+Vec3 = tuple[float, float, float]
+RigName = Literal["front", "three-quarter", "overhead", "kick-cam", "hihat-close", "orbit", "handheld"]
+RIG_NAMES: tuple[str, ...] = RigName.__args__
 
-class RenderConfig(Frozen):
+
+class Strict(Frozen):
+    """Config tables are strict: 'yes' is not a boolean and "5" is not a number (TOML arrays become
+    tuples before validation)."""
+
+    model_config = pydantic.ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+def _non_negative(v: Vec3, what: str) -> Vec3:
+    if any(c < 0 for c in v):
+        raise ValueError(f"{what} components must be >= 0, got {list(v)}")
+    return v
+
+
+class RenderConfig(Strict):
     width: int = pydantic.Field(640, ge=16, le=7680)
     height: int = pydantic.Field(360, ge=16, le=4320)
     fps: float = pydantic.Field(30.0, gt=1.0, le=240.0)
-    spp: int = pydantic.Field(16, ge=1, le=65536)
+    spp: int = pydantic.Field(16, ge=1, le=65536, description="samples per pixel per frame (all sub-frames)")
     sampler: Literal["independent", "stratified", "multijitter", "ldsampler", "orthogonal"] = "multijitter"
     max_depth: int = pydantic.Field(6, ge=1, le=64)
     denoise: Literal["off", "pyoidn", "optix", "auto"] = "auto"
+    denoise_quality: Literal["fast", "high"] = pydantic.Field(
+        "fast", description="OIDN on the CPU: 'fast' is ~2x quicker for +3% error (measured, see frames.py)")
     tonemap: Literal["srgb", "filmic"] = "filmic"
     exposure: float = pydantic.Field(0.0, ge=-10.0, le=10.0, description="stops")
-    motion_blur: float = pydantic.Field(0.0, ge=0.0, le=1.0, description="shutter, fraction of a frame")
+    motion_blur: float = pydantic.Field(0.0, ge=0.0, le=1.0, description="shutter, fraction of a frame; 0 = off")
+    motion_samples: int = pydantic.Field(
+        2, ge=1, le=64, description="sub-frames averaged when motion_blur > 0 (the frame's spp is split)")
     detail: float = pydantic.Field(1.0, gt=0.1, le=4.0, description="mesh tessellation scale")
     seed: int = pydantic.Field(0, ge=0)
+    seed_per_frame: bool = pydantic.Field(
+        False, description="false: the same sample pattern every frame (no flicker on static pixels)")
 
     @pydantic.model_validator(mode="after")
     def _even(self):
@@ -38,29 +67,143 @@ class RenderConfig(Frozen):
             raise ValueError(f"width and height must be even for H.264 yuv420p, got {self.width}x{self.height}")
         return self
 
+    @property
+    def subframes(self) -> int:
+        """Sub-frames actually rendered: 1 without blur, else motion_samples (at most one per sample)."""
+        return 1 if self.motion_blur <= 0 else max(1, min(self.motion_samples, self.spp))
 
-class OutputConfig(Frozen):
+
+class OutputConfig(Strict):
     crf: int = pydantic.Field(18, ge=0, le=51)
     preset: Literal["ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower",
                     "veryslow"] = "medium"
-    exr: bool = False
+    exr: bool = pydantic.Field(False, description="also write linear EXR frames, <frame>.exr")
+    exr_half: bool = pydantic.Field(True, description="half-float ZIP (false: float32 ZIP)")
 
 
-class CameraConfig(Frozen):
-    rig: Literal["front", "three-quarter", "overhead", "kick-cam", "hihat-close", "orbit", "handheld"] = \
-        "three-quarter"
+class Keyframe(Strict):
+    """One key of a camera path: at ``time`` seconds, or at ``bar`` (1-based) + ``beat`` (1-based)."""
+
+    time: float | None = pydantic.Field(None, ge=0.0, le=86400.0)
+    bar: float | None = pydantic.Field(None, ge=1.0, le=100000.0)
+    beat: float = pydantic.Field(1.0, ge=1.0, le=64.0)
+    position: Vec3
+    target: Vec3
+    fov: float | None = pydantic.Field(None, ge=1.0, le=179.0)
+
+    @pydantic.model_validator(mode="after")
+    def _when(self):
+        if (self.time is None) == (self.bar is None):
+            raise ValueError("give exactly one of time (seconds) or bar (+ beat)")
+        if self.time is not None and self.beat != 1.0:
+            raise ValueError("beat is only allowed with bar")
+        return self
+
+
+class DirectorConfig(Strict):
+    """The auto-director (``camera.rig = "auto"``): cuts between ``rigs`` on musical boundaries."""
+
+    rigs: tuple[RigName, ...] = pydantic.Field(
+        ("three-quarter", "front", "hihat-close", "kick-cam", "overhead", "orbit"),
+        description="the rigs to cut between; the first opens the song")
+    phrase_bars: int = pydantic.Field(4, ge=1, le=256, description="cut on the downbeat of every phrase")
+    min_shot_bars: float = pydantic.Field(1.0, ge=1.0, le=256.0, description="never two cuts closer than this")
+    crash_after_fill: bool = pydantic.Field(True, description="cut on a crash that ends a fill")
+    fill_cut: bool = pydantic.Field(True, description="cut into a fill when it is long enough")
+    seed: int = pydantic.Field(0, ge=0, description="breaks ties between equally good shots")
+
+    @pydantic.field_validator("rigs")
+    @classmethod
+    def _rigs(cls, v):
+        if not v:
+            raise ValueError("at least one rig")
+        if len(set(v)) != len(v):
+            raise ValueError(f"a rig is listed twice: {list(v)}")
+        return v
+
+
+class CameraConfig(Strict):
+    rig: Literal[RigName, "auto", "path"] = "three-quarter"
     fov: float = pydantic.Field(38.0, ge=1.0, le=179.0, description="degrees, horizontal")
-    position: tuple[float, float, float] | None = None
-    target: tuple[float, float, float] | None = None
+    position: Vec3 | None = None
+    target: Vec3 | None = None
+    aperture: float = pydantic.Field(0.0, ge=0.0, le=0.5, description="thin-lens radius, metres; 0 = pinhole")
+    focus: Literal["snare", "hands", "target", "distance"] = "snare"
+    focus_distance: float | None = pydantic.Field(None, gt=0.05, le=1000.0, description="metres, focus='distance'")
+    orbit_bars: float = pydantic.Field(8.0, gt=0.0, le=4096.0, description="bars per turn of the orbit rig")
+    handheld: float = pydantic.Field(0.03, ge=0.0, le=1.0, description="metres of sway of the handheld rig")
+    handheld_speed: float = pydantic.Field(1.0, gt=0.0, le=20.0, description="scales the sway's frequencies")
+    path: tuple[Keyframe, ...] = ()
+    director: DirectorConfig = DirectorConfig()
+
+    @pydantic.model_validator(mode="after")
+    def _consistent(self):
+        if self.rig == "path" and not self.path:
+            raise ValueError("rig 'path' needs at least one [[camera.path]] keyframe")
+        if self.focus == "distance" and self.focus_distance is None:
+            raise ValueError("focus = 'distance' needs focus_distance (metres)")
+        return self
 
 
-class Config(Frozen):
+class AccentCue(Strict):
+    """Spot lights above the cymbals that flash with their hits and fade like the cymbal rings."""
+
+    enabled: bool = True
+    events: tuple[str, ...] = ("CRASH", "CRASH2", "SPLASH", "CHINA")
+    intensity: float = pydantic.Field(40.0, ge=0.0, le=1e5, description="W/sr at full velocity")
+    colour: Vec3 = (1.0, 0.93, 0.82)
+    decay_s: float | None = pydantic.Field(None, gt=0.0, le=60.0,
+                                           description="1/e time; default: the cymbal's own decay")
+    height: float = pydantic.Field(1.2, gt=0.0, le=20.0, description="metres above the cymbal")
+    cone: float = pydantic.Field(30.0, gt=1.0, lt=90.0, description="half-angle, degrees")
+
+    @pydantic.field_validator("colour")
+    @classmethod
+    def _colour(cls, v):
+        return _non_negative(v, "colour")
+
+    @pydantic.field_validator("events")
+    @classmethod
+    def _events(cls, v):
+        bad = [e for e in v if not re.fullmatch(r"[A-Z][A-Z0-9_]*", e)]
+        if bad:
+            raise ValueError(f"{bad[0]!r} is not an event type (upper case, e.g. 'CRASH')")
+        return v
+
+
+class WashCue(Strict):
+    """Coloured spots on the drummer and the backdrop; the colour changes at each section."""
+
+    enabled: bool = True
+    colours: tuple[Vec3, ...] = ((0.95, 0.28, 0.16), (0.22, 0.38, 1.0), (0.95, 0.62, 0.12), (0.6, 0.22, 0.95))
+    intensity: float = pydantic.Field(14.0, ge=0.0, le=1e5, description="W/sr per wash light")
+    section_bars: int = pydantic.Field(8, ge=1, le=4096, description="a new colour every this many bars")
+    fade_beats: float = pydantic.Field(1.0, ge=0.0, le=64.0, description="crossfade at a section change")
+
+    @pydantic.field_validator("colours")
+    @classmethod
+    def _colours(cls, v):
+        if not v:
+            raise ValueError("at least one colour")
+        for c in v:
+            _non_negative(c, "colour")
+        return v
+
+
+class CuesConfig(Strict):
+    enabled: bool = pydantic.Field(False, description="music-driven light cues")
+    accent: AccentCue = AccentCue()
+    wash: WashCue = WashCue()
+
+
+class Config(Strict):
     name: str = "default"
     description: str = ""
     stage: str = "studio"
     render: RenderConfig = RenderConfig()
     output: OutputConfig = OutputConfig()
     camera: CameraConfig = CameraConfig()
+    cues: CuesConfig = CuesConfig()
 
 
 def _set_path(data: dict, dotted: str, value) -> None:
@@ -87,9 +230,11 @@ def parse_override(text: str):
     return key, value
 
 
-def config_path(name_or_path: str | Path) -> Path:
+def config_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
     path = Path(name_or_path)
     if path.suffix == ".toml":
+        if relative_to is not None and not path.is_absolute() and not path.exists():
+            path = relative_to / path
         return path
     path = CONFIGS_DIR / f"{name_or_path}.toml"
     if not path.exists():
@@ -98,11 +243,149 @@ def config_path(name_or_path: str | Path) -> Path:
     return path
 
 
+def _merge(base: dict, top: dict) -> dict:
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_layers(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """The file's table merged over the chain of presets it ``extends``."""
+    if path.resolve() in seen:
+        raise ConfigError("extends itself (a cycle of presets)", path=path, field="extends")
+    data = read_toml(path, ConfigError)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError(f"{parent!r} is not a preset name", path=path, field="extends")
+    base = _read_layers(config_path(parent, path.parent), seen + (path.resolve(),))
+    return _merge(base, data)
+
+
 def load_config(name_or_path: str | Path = "preview", overrides: list[str] | tuple[str, ...] = ()) -> Config:
     path = config_path(name_or_path)
-    data = read_toml(path, ConfigError)
+    data = _read_layers(path)
     for text in overrides:
         key, value = parse_override(text)
         _set_path(data, key, value)
-    where = f"{path}" + (" (with --set)" if overrides else "")
-    return validate(data, Config, where, ConfigError)
+    where = _shown(path) + (" (with --set)" if overrides else "")
+    return validate_config(data, where)
+
+
+# -- one-line messages ------------------------------------------------------------------------------------
+_RANGE = {"greater_than", "greater_than_equal", "less_than", "less_than_equal"}
+_TYPES = {"int_parsing": "an integer", "int_from_float": "an integer", "int_type": "an integer",
+          "float_parsing": "a number", "float_type": "a number", "bool_parsing": "true or false",
+          "bool_type": "true or false", "string_type": "a string", "tuple_type": "an array",
+          "list_type": "an array", "model_type": "a table", "dict_type": "a table", "model_attributes_type": "a table"}
+
+
+def validate_config(data: dict[str, Any], where: str | Path) -> Config:
+    """Validate ``data`` as a Config; the first problem becomes a one-line ConfigError."""
+    data = _tuples(data)
+    try:
+        return Config.model_validate(data)
+    except pydantic.ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        loc = key_path(first["loc"]) or "(top level)"
+        value = first.get("input")
+        if first["type"] in _RANGE:
+            raise ConfigError(f"{_show(value)} is out of range {_range_text(first['loc'])}", path=where,
+                              field=loc) from None
+        if first["type"] == "literal_error":
+            allowed = first.get("ctx", {}).get("expected", "")
+            raise ConfigError(f"{_show(value)} is not allowed (allowed: {allowed})", path=where, field=loc) from None
+        if first["type"] in _TYPES and not isinstance(value, dict):
+            raise ConfigError(f"{_show(value)} is not {_TYPES[first['type']]}", path=where, field=loc) from None
+        if first["type"] == "too_short" or first["type"] == "too_long":
+            n = first.get("ctx", {}).get("min_length") or first.get("ctx", {}).get("max_length")
+            raise ConfigError(f"{_show(value)} must have {n} elements", path=where, field=loc) from None
+        if first["type"] == "missing" and first["loc"] and isinstance(first["loc"][-1], int):
+            parent = _value_at(data, first["loc"][:-1])
+            raise ConfigError(f"{_show(parent)} has too few elements", path=where,
+                              field=key_path(first["loc"][:-1])) from None
+        if first["type"] == "value_error":
+            msg = str(first.get("ctx", {}).get("error", first["msg"]))
+            raise ConfigError(msg, path=where, field=loc) from None
+    return validate(data, Config, where, ConfigError)  # other kinds: the shared wording
+
+
+def _show(value) -> str:
+    """A value as the user wrote it (arrays as [..])."""
+    def lists(v):
+        return [lists(x) for x in v] if isinstance(v, (tuple, list)) else v
+    return repr(lists(value))
+
+
+def _tuples(value):
+    """TOML arrays → tuples, recursively (strict models take tuples, and configs are immutable)."""
+    if isinstance(value, dict):
+        return {k: _tuples(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    return value
+
+
+def _value_at(data, loc: tuple):
+    for part in loc:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return data
+
+
+def _shown(path: Path) -> str:
+    """A path as the user typed it: relative to the working directory when inside it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _range_text(loc: tuple) -> str:
+    """'1..179', '> 0 .. 240', … for the numeric field at ``loc``."""
+    info = _field_at(Config, loc)
+    lo = hi = None
+    lo_open = hi_open = False
+    for m in getattr(info, "metadata", ()):
+        for attr, is_lo, open_ in (("ge", True, False), ("gt", True, True), ("le", False, False),
+                                   ("lt", False, True)):
+            v = getattr(m, attr, None)
+            if v is not None:
+                if is_lo:
+                    lo, lo_open = v, open_
+                else:
+                    hi, hi_open = v, open_
+    fmt = lambda x: f"{x:g}"  # noqa: E731
+    if lo is not None and hi is not None and not lo_open and not hi_open:
+        return f"{fmt(lo)}..{fmt(hi)}"
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {fmt(lo)}")
+    if hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {fmt(hi)}")
+    return " and ".join(parts) or "(see the docs)"
+
+
+def _field_at(model, loc: tuple):
+    current, info = model, None
+    for part in loc:
+        fields = getattr(current, "model_fields", None)
+        if isinstance(part, int) or fields is None or part not in fields:
+            continue
+        info = fields[part]
+        current = _model_in(info.annotation)
+    return info
+
+
+def _model_in(annotation):
+    if isinstance(annotation, type) and issubclass(annotation, pydantic.BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()) or ():
+        found = _model_in(arg)
+        if found is not None:
+            return found
+    return None

@@ -1,4 +1,6 @@
-"""Per-frame scene writes: posed vertices of the moving meshes and the camera, through mi.traverse."""
+"""Per-frame scene writes through mi.traverse: posed vertices of the moving meshes, the camera (pose, fov,
+focus distance) and the light cues. Scalars are written as opaque values, so a changing value never
+compiles a new kernel."""
 
 from __future__ import annotations
 
@@ -49,14 +51,21 @@ class SceneUpdater:
     """Writes a frame's state into a loaded Mitsuba scene (never rebuilds it)."""
 
     def __init__(self, scene, groups: dict[str, MovingGroup]):
+        import drjit as dr
         import mitsuba as mi
 
-        self.mi = mi
+        self.mi, self.dr = mi, dr
         self.params = mi.traverse(scene)
         self.groups = list(groups)
         self._camera_key = "camera.to_world"
+        self._scalar = mi.variant().startswith("scalar")
+        self._last: dict[str, object] = {}
 
-    def apply(self, posed: dict[str, tuple[np.ndarray, np.ndarray]], camera: np.ndarray | None) -> None:
+    def apply(self, posed: dict[str, tuple[np.ndarray, np.ndarray]], camera: np.ndarray | None,
+              fov: float | None = None, focus_distance: float | None = None,
+              lights: dict[str, tuple[np.ndarray, float]] | None = None) -> None:
+        """posed: {group: (vertices, normals)}; camera: (4, 4) to_world; fov: degrees (x); focus_distance:
+        metres (thin lens only); lights: {emitter id: (rgb intensity, sampling weight)}."""
         mi = self.mi
         p = self.params
         for name, (v, n) in posed.items():
@@ -64,5 +73,72 @@ class SceneUpdater:
             p[f"{name}.vertex_normals"] = mi.Float(n.ravel())
         if camera is not None:
             p[self._camera_key] = mi.Transform4f(camera.astype(np.float64).tolist()) if \
-                mi.variant() != "scalar_rgb" else mi.ScalarTransform4f(camera.tolist())
+                not self._scalar else mi.ScalarTransform4f(camera.tolist())
+        if fov is not None:
+            self._scalar_write("camera.x_fov", float(fov))
+        if focus_distance is not None and "camera.focus_distance" in p:
+            self._scalar_write("camera.focus_distance", float(focus_distance))
+        for name, (rgb, weight) in (lights or {}).items():
+            key = f"{name}.intensity.value"
+            value = tuple(float(c) for c in rgb)
+            if self._last.get(key) != value:
+                p[key] = mi.Color3f(*value) if self._scalar else self.dr.opaque(mi.Color3f, value)
+                self._last[key] = value
+            wkey = f"{name}.sampling_weight"
+            if wkey in p and self._last.get(wkey) != weight:
+                p[wkey] = float(weight)
+                self._last[wkey] = float(weight)
         p.update()
+
+    def _scalar_write(self, key: str, value: float) -> None:
+        if self._last.get(key) == value:
+            return
+        self.params[key] = value if self._scalar else self.dr.opaque(self.mi.Float, value)
+        self._last[key] = value
+
+
+def interpolate_motion(motion: Motion, times: np.ndarray) -> Motion:
+    """The Motion's joint and part transforms at other ``times`` (T,) inside its frame range: rotations
+    by quaternion slerp, translations linearly between the neighbouring frames (clamped at the ends).
+    A fallback for sub-frame times when the Performance is not at hand; sites are interpolated linearly."""
+    ft = np.asarray(motion.frame_times, dtype=np.float64)
+    times = np.asarray(times, dtype=np.float64)
+    if len(ft) == 1:
+        j = np.zeros(len(times), int)
+        return Motion(times, motion.joint_names, motion.joint_world[j], motion.part_names, motion.part_world[j],
+                      motion.site_names, motion.site_world[j], motion.events)
+    j = np.clip(np.searchsorted(ft, times, side="right") - 1, 0, len(ft) - 2)
+    u = np.clip((times - ft[j]) / (ft[j + 1] - ft[j]), 0.0, 1.0)
+
+    def lerp_world(world: np.ndarray) -> np.ndarray:
+        a, b = world[j].astype(np.float64), world[j + 1].astype(np.float64)
+        out = a.copy()
+        uu = u[:, None, None]
+        out[..., :3, 3] = (1 - uu) * a[..., :3, 3] + uu * b[..., :3, 3]
+        out[..., :3, :3] = _slerp_rotations(a[..., :3, :3], b[..., :3, :3], u)
+        return out.astype(np.float32)
+
+    site = (1 - u[:, None, None]) * motion.site_world[j] + u[:, None, None] * motion.site_world[j + 1]
+    return Motion(times, motion.joint_names, lerp_world(motion.joint_world), motion.part_names,
+                  lerp_world(motion.part_world), motion.site_names, site.astype(np.float32), motion.events)
+
+
+def _slerp_rotations(ra: np.ndarray, rb: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(T, N, 3, 3) rotations between ra and rb at fractions u (T,)."""
+    from scipy.spatial.transform import Rotation
+
+    shape = ra.shape[:-2]
+    qa = Rotation.from_matrix(ra.reshape(-1, 3, 3)).as_quat().reshape(*shape, 4)
+    qb = Rotation.from_matrix(rb.reshape(-1, 3, 3)).as_quat().reshape(*shape, 4)
+    dot = np.sum(qa * qb, axis=-1, keepdims=True)
+    qb = np.where(dot < 0, -qb, qb)
+    dot = np.clip(np.abs(dot), 0.0, 1.0)
+    theta = np.arccos(dot)
+    uu = u.reshape((-1,) + (1,) * (qa.ndim - 1))
+    small = theta < 1e-5
+    s = np.sin(theta)
+    wa = np.where(small, 1 - uu, np.sin((1 - uu) * theta) / np.where(small, 1.0, s))
+    wb = np.where(small, uu, np.sin(uu * theta) / np.where(small, 1.0, s))
+    q = wa * qa + wb * qb
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(*shape, 3, 3)

@@ -1,7 +1,13 @@
-"""Linear EXR frames through the OpenEXR package (half-float ZIP by default)."""
+"""Linear EXR frames through the OpenEXR package (half-float ZIP by default).
+
+A sequence for compositing is one file per frame, named by the song's frame number (``000123.exr``,
+:func:`exr_frame_path`), written to a temporary name and renamed (:func:`write_exr_frame`).
+Half ZIP costs ~80 ms at 1280×720 (shared/PERF.md).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +17,28 @@ from mvrender.errors import MvrenderError
 
 
 def write_exr(path: Path, linear: np.ndarray, half: bool = True) -> None:
-    """Write (H, W, 3) linear RGB."""
+    """Write (H, W, 3) linear RGB, ZIP-compressed, half or full float."""
     data = np.ascontiguousarray(linear, dtype=np.float16 if half else np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     with OpenEXR.File(header, {"RGB": data}) as f:
         f.write(str(path))
+
+
+def exr_frame_path(directory: Path, frame_number: int) -> Path:
+    return Path(directory) / f"{int(frame_number):06d}.exr"
+
+
+def write_exr_frame(directory: Path, frame_number: int, linear: np.ndarray, half: bool = True) -> Path:
+    """Write one frame of an EXR sequence atomically; returns its path."""
+    path = exr_frame_path(directory, frame_number)
+    tmp = path.with_name(f".{path.name}.part")
+    try:
+        write_exr(tmp, linear, half)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
 
 
 def read_exr(path: Path) -> np.ndarray:
