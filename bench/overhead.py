@@ -169,12 +169,14 @@ def main() -> int:
                     help="one scenario with these overrides instead of the built-in three")
     ap.add_argument("--name", default="custom")
     ap.add_argument("--rounds", type=int, default=2, help="repeats; the best of each is used (default 2)")
+    ap.add_argument("--scenario", type=int, action="append", default=None, metavar="K",
+                    help="run only built-in scenario K (1-based; repeatable)")
     args = ap.parse_args()
     import os
 
     print(f"mvrender overhead benchmark: {os.cpu_count()} CPUs; target ratio <= 1.05")
     runs = [(args.name, args.frames or 24, args.overrides)] if args.overrides is not None else \
-        [(n, args.frames or f, o) for n, f, o in SCENARIOS]
+        [(n, args.frames or f, o) for k, (n, f, o) in enumerate(SCENARIOS, 1) if not args.scenario or k in args.scenario]
     results = [scenario(n, f, o, args.config, args.start, args.rounds) for n, f, o in runs]
     print("\nsummary: wall of `mvrender render` / sum of bare mi.render (target <= 1.05): for the run, and per added"
           " frame (start-up excluded: what a long job tends to); then the same against whole frames rendered in"

@@ -26,6 +26,7 @@ order (the sampler seed is ``render.seed * 1_000_003 + i``).
 from __future__ import annotations
 
 import heapq
+from abc import ABC, abstractmethod
 import inspect
 import os
 import pickle
@@ -120,7 +121,7 @@ class FrameWorker:
 # --------------------------------------------------------------------------------------------------
 
 
-class _Dispatcher:
+class _Dispatcher(ABC):
     """Hands frames to workers (smallest first, at most ``per_worker`` each, none >= the horizon),
     collects results, re-queues the frames of workers that die. Subclasses provide the transport."""
 
@@ -223,15 +224,18 @@ class _Dispatcher:
         """Workers that are starting (and will take frames once they run)."""
         return False
 
-    # -- transport (subclasses) -----------------------------------------------------------------
+    # -- transport (each executor provides these) --------------------------------------------------
+    @abstractmethod
     def _send(self, key: int, i: int) -> None:
-        raise NotImplementedError
+        """Hand frame ``i`` to worker ``key``."""
 
+    @abstractmethod
     def _poll(self, timeout: float) -> list:
-        raise NotImplementedError
+        """Finished frames and worker deaths that arrived within ``timeout`` seconds."""
 
+    @abstractmethod
     def _replace(self, key: int, why: str) -> None:
-        raise NotImplementedError
+        """Start a worker in place of the lost worker ``key``."""
 
 
 class _WorkerGone(Exception):
@@ -577,8 +581,9 @@ class RayExecutor(_Dispatcher):
             try:
                 if self.address is None:
                     _loopback_only(ray)
-                    ray.init(num_cpus=os.cpu_count(), include_dashboard=False, _node_ip_address="127.0.0.1",
-                             log_to_driver=False, configure_logging=False)
+                    # address="local": always a new instance, even when `ray start` runs a cluster here
+                    ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False,
+                             _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
                 else:
                     env = self.runtime_env if self.runtime_env is not None else default_runtime_env()
                     ray.init(address=self.address, runtime_env=env or None, log_to_driver=False,
