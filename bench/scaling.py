@@ -97,8 +97,8 @@ def main() -> int:
             except ImportError:
                 print("(ray is not installed: pip install 'mvrender[ray]')")
         if ray is not None:
-            ray.init(num_cpus=cores, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
-                     configure_logging=False)
+            ray.init(address="local", num_cpus=cores, include_dashboard=False, _node_ip_address="127.0.0.1",
+                     log_to_driver=False, configure_logging=False)
             cases.append(("ray, 2 actors x 1 CPU", lambda: RayExecutor(actors=2, cpus_per_actor=1)))
             if cores >= 4:
                 cases.append(("ray, 2 actors x 2 CPUs", lambda: RayExecutor(actors=2, cpus_per_actor=2)))

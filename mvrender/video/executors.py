@@ -510,6 +510,21 @@ def local_ray_env() -> None:
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
 
+def _loopback_cluster(address: str) -> bool:
+    """Whether ``address`` (auto, host:port; not ray://) is a Ray cluster on this machine's 127.0.0.1
+    (``ray start --head --node-ip-address=127.0.0.1``): joining it needs Ray's single-machine mode too."""
+    if address.startswith("ray://"):
+        return False
+    if address == "auto":
+        current = Path(os.environ.get("RAY_TMPDIR", "/tmp")) / "ray" / "ray_current_cluster"
+        try:
+            address = current.read_text().strip()
+        except OSError:
+            return False
+    host = address.rpartition(":")[0]
+    return host in ("127.0.0.1", "localhost", "::1")
+
+
 def _loopback_only(ray) -> None:
     """ray was imported before local_ray_env() could act: apply the same setting to the loaded module."""
     try:
@@ -573,14 +588,16 @@ class RayExecutor(_Dispatcher):
 
     # -- setup ----------------------------------------------------------------------------------
     def connect(self):
-        if self.address is None:
+        loopback = self.address is None or _loopback_cluster(self.address)
+        if loopback:
             local_ray_env()
         ray = import_ray()
         self._ray = ray
         if not ray.is_initialized():
             try:
-                if self.address is None:
+                if loopback:  # a driver on a 127.0.0.1 cluster must not announce the machine's own address
                     _loopback_only(ray)
+                if self.address is None:
                     # address="local": always a new instance, even when `ray start` runs a cluster here
                     ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False,
                              _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)

@@ -509,3 +509,17 @@ def test_bad_executor_flags_are_one_line_errors(tmp_path, capsys):
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, (args, err)
         assert not (tmp_path / "x.mp4").exists() and not (tmp_path / "x.frames").exists()
+
+
+def test_which_ray_addresses_are_this_machines_loopback_cluster(tmp_path, monkeypatch):
+    from mvrender.video.executors import _loopback_cluster
+
+    assert _loopback_cluster("127.0.0.1:6379") and _loopback_cluster("localhost:6379")
+    assert not _loopback_cluster("10.0.0.5:6379") and not _loopback_cluster("ray://127.0.0.1:10001")
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path))
+    assert not _loopback_cluster("auto")  # no cluster started here
+    (tmp_path / "ray").mkdir()
+    (tmp_path / "ray" / "ray_current_cluster").write_text("127.0.0.1:6379\n")
+    assert _loopback_cluster("auto")
+    (tmp_path / "ray" / "ray_current_cluster").write_text("192.0.2.7:6379\n")
+    assert not _loopback_cluster("auto")
