@@ -13,7 +13,8 @@ the breakdown of a whole frame in one process (its sub-frames' scene updates, mi
 tonemap) and the ratios against whole frames (what the job runner itself adds: start-up, hand-off, PNG
 writes, encode, mux), and the CPU-seconds ratio (all processes), which load on the machine disturbs less.
 
-    .venv/bin/python bench/overhead.py                 # the three scenarios below
+    .venv/bin/python bench/overhead.py                 # scenarios 1-3 below (preview-sized, a few minutes)
+    .venv/bin/python bench/overhead.py --scenario 4 --rounds 1   # the final config (a long job), ~10 min
     .venv/bin/python bench/overhead.py --frames 12 --set render.spp=64 --name mine
 """
 
@@ -32,11 +33,15 @@ DEMO_MID = REPO / "demo" / "demo.mid"
 DEMO_WAV = REPO / "demo" / "demo.wav"
 
 SCENARIOS = [
-    # name, n (the runs render n and 2n frames), overrides (on top of configs/preview.toml)
-    ("preview (640x360, 4 spp, 2 sub-frames, OIDN fast)", 24, []),
-    ("preview, no denoise", 24, ["render.denoise=off"]),
-    ("640x360, 32 spp, OIDN fast", 6, ["render.spp=32"]),
+    # name, n (the runs render n and 2n frames), config, overrides, workers (None: what a long job gets)
+    ("preview (640x360, 4 spp, 2 sub-frames, OIDN fast)", 24, "preview", [], None),
+    ("preview, no denoise", 24, "preview", ["render.denoise=off"], None),
+    ("640x360, 32 spp, OIDN fast", 6, "preview", ["render.spp=32"], None),
+    # the long job: ~100 s a frame here, so 1 and 2 frames, one worker with both cores (two workers
+    # would leave one idle on a 1-frame run); about 10 minutes a round
+    ("final (1920x1080, 128 spp, 8 sub-frames, OIDN high)", 1, "final", [], 1),
 ]
+DEFAULT_SCENARIOS = (1, 2, 3)
 
 
 class _TimedMi:
@@ -117,13 +122,14 @@ def cli_pass(frames: range, config: str, overrides: list[str], workers: int | No
     return wall, (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
 
 
-def scenario(name: str, n: int, overrides: list[str], config: str, start: int, rounds: int) -> dict:
+def scenario(name: str, n: int, overrides: list[str], config: str, start: int, rounds: int,
+             workers: int | None = None) -> dict:
     """Bare frames 2n in one process; `mvrender render` of n and of 2n frames (so the fixed start-up can be
     told from the cost per frame). Best of ``rounds`` for every measurement (interference only adds)."""
     from mvrender.video.executors import default_local_workers
     from mvrender.video.render import plan_render
 
-    workers = default_local_workers()[0]  # what a long job gets on this machine
+    workers = workers or default_local_workers()[0]  # what a long job gets on this machine
     half, full = range(start, start + n), range(start, start + 2 * n)
     bares, cli_n, cli_2n = [], [], []
     with tempfile.TemporaryDirectory() as d:
@@ -164,20 +170,22 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=None, help="n: the runs render n and 2n frames (default: each "
                     "scenario's)")
     ap.add_argument("--start", type=int, default=48, help="first song frame (default 48)")
-    ap.add_argument("--config", default="preview")
+    ap.add_argument("--config", default="preview", help="for --set runs (default preview)")
     ap.add_argument("--set", dest="overrides", action="append", default=None, metavar="KEY=VALUE",
                     help="one scenario with these overrides instead of the built-in three")
     ap.add_argument("--name", default="custom")
     ap.add_argument("--rounds", type=int, default=2, help="repeats; the best of each is used (default 2)")
     ap.add_argument("--scenario", type=int, action="append", default=None, metavar="K",
-                    help="run only built-in scenario K (1-based; repeatable)")
+                    help="run built-in scenario K (1-based; repeatable; default 1 2 3; 4 is the final "
+                    "config, ~10 minutes a round)")
     args = ap.parse_args()
     import os
 
     print(f"mvrender overhead benchmark: {os.cpu_count()} CPUs; target ratio <= 1.05")
-    runs = [(args.name, args.frames or 24, args.overrides)] if args.overrides is not None else \
-        [(n, args.frames or f, o) for k, (n, f, o) in enumerate(SCENARIOS, 1) if not args.scenario or k in args.scenario]
-    results = [scenario(n, f, o, args.config, args.start, args.rounds) for n, f, o in runs]
+    chosen = args.scenario or DEFAULT_SCENARIOS
+    runs = [(args.name, args.frames or 24, args.config, args.overrides, None)] if args.overrides is not None else \
+        [(n, args.frames or f, c, o, w) for k, (n, f, c, o, w) in enumerate(SCENARIOS, 1) if k in chosen]
+    results = [scenario(n, f, o, c, args.start, args.rounds, w) for n, f, c, o, w in runs]
     print("\nsummary: wall of `mvrender render` / sum of bare mi.render (target <= 1.05): for the run, and per added"
           " frame (start-up excluded: what a long job tends to); then the same against whole frames rendered in"
           " one process (what the job runner itself adds)")

@@ -51,7 +51,9 @@ def sensor_dict(cfg: Config, camera: np.ndarray, fov: float | None = None,
     d = {
         "type": "perspective", "id": "camera", "fov": float(fov if fov is not None else c.fov), "fov_axis": "x",
         "to_world": mi.ScalarTransform4f(camera.tolist()),
-        "sampler": {"type": r.sampler, "sample_count": r.spp, "seed": r.seed},
+        # each sub-frame renders its share of the spp (passed to mi.render); the sampler is created for
+        # that share, so multijitter does not round a count it never draws (128 → 132)
+        "sampler": {"type": r.sampler, "sample_count": -(-r.spp // r.subframes), "seed": r.seed},
         "film": {"type": "hdrfilm", "width": r.width, "height": r.height, "pixel_format": "rgb",
                  # a 1-pixel box keeps the noise independent per pixel, which the denoiser relies on
                  "rfilter": {"type": "box" if r.denoise != "off" else "gaussian"}},
