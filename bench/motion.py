@@ -3,6 +3,7 @@
 Prints, for the longest corpus file, the time to compute the Motion at 60 fps (read + limb assignment +
 strokes + FK + sites; the pose library is loaded from its cache and not counted) divided by the time
 mido takes to parse the file, measured side by side in one run (best of N each). Target: <= 2x.
+Then the same work stage by stage (each timed on its own, best of N), to show where the time goes.
 """
 
 from __future__ import annotations
@@ -14,7 +15,9 @@ from pathlib import Path
 
 import mido
 
+from mvrender.animation.hands import assign_limbs
 from mvrender.animation.kit import load_kit
+from mvrender.animation.midi import read_midi
 from mvrender.animation.perform import animate, frame_times, read_performance
 from mvrender.animation.poses import pose_library
 
@@ -49,6 +52,15 @@ def main() -> int:
           f" {n} frames at 60 fps)")
     print(f"mido parse: {t_mido * 1000:.1f} ms   motion: {t_engine * 1000:.1f} ms   ratio {t_engine / t_mido:.2f}x"
           f" (target <= 2x)")
+    times = frame_times(reading.performance.duration_s, 60.0)
+    stages = [
+        ("read MIDI", lambda: read_midi(path, kit.note_map, td11_overrides=kit.td11)),
+        ("limb assignment", lambda: assign_limbs(reading.midi.events, kit, "optimal")),
+        ("performance (both, + meter)", lambda: read_performance(path, kit, "optimal")),
+        ("frames (strokes, FK, parts, sites)", lambda: animate(reading, kit, times, lib)),
+    ]
+    for name, fn in stages:
+        print(f"  {name:36s} {best(fn, 3) * 1000:7.1f} ms")
     return 0
 
 

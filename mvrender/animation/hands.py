@@ -490,6 +490,11 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
     use_pair = w_pair > 0.0
 
     mism = _mismatch
+    K = K1 - 1   # mismatch of the pair (a, b) played by hands (la, lb): MM[a][b][la][lb]
+    MM = [[[[mism(PM[a][b], sgn[la], sgn[lb]) for lb in (0, 1)] for la in (0, 1)] for b in range(K)]
+          for a in range(K)]
+    REQ_to, MOVE_to = REQ.T.copy(), (W_MOVE * D).T.copy()    # row b: from every type to b
+    CR_by_hand = np.stack([CR, CR.T], axis=1)                 # [b, h]: b played by hand h, vs the other's
 
     def travel1(a, b, dt):
         r = REQ[a, b]
@@ -497,9 +502,9 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
         return c + (W_TOO_FAST + W_SPEED * (r / dt - 1.0)) if dt < r else c
 
     def travel_vec(b, dt):  # dt > 0 everywhere (inf for "not played yet")
-        rcol = REQ[OT, b]
+        rcol = REQ_to[b].take(OT)
         pen = np.where(dt < rcol, W_TOO_FAST + W_SPEED * (rcol / dt - 1.0), 0.0)
-        return W_MOVE * D[OT, b] + pen
+        return MOVE_to[b].take(OT) + pen
 
     def pair_between(prev, new, w):
         """prev/new: lists of (type, limb); mean mismatch × W_PAIR × ρ^Δt."""
@@ -507,9 +512,9 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
             return 0.0
         tot = 0.0
         for a, la in prev:
-            row = PM[a]
+            row = MM[a]
             for b, lb in new:
-                tot += mism(row[b], sgn[la], sgn[lb])
+                tot += row[b][la][lb]
         return w_pair * w * tot / (len(prev) * len(new))
 
     def within(b1, b2, h_new):  # b1 on 1-h_new, b2 on h_new, Δt = 0
@@ -552,31 +557,28 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
             b = tyl[s]
             ts = travel1(a, b, dt_same)
             tr = travel_vec(b, dt_o)
-            Csame = C.copy()
-            Csame[0] += ts + PF[b, 0] + pair_between(prev_of(0), [(b, 0)], w) + CR[b, OT]
-            Csame[1] += ts + PF[b, 1] + pair_between(prev_of(1), [(b, 1)], w) + CR[OT, b]
-            Cother = C + tr
-            Cother[0] += PF[b, 1] + pair_between(prev_of(0), [(b, 1)], w) + CR[a, b]
-            Cother[1] += PF[b, 0] + pair_between(prev_of(1), [(b, 0)], w) + CR[b, a]
-            newC = np.empty_like(C)
-            i0 = int(Cother[1].argmin())
-            i1 = int(Cother[0].argmin())
-            newC[0, 0] = Cother[1, i0]
-            newC[1, 0] = Cother[0, i1]
-            pred[g, 0] = P + i0
-            pred[g, 1] = i1
-            newC[:, 1:M] = Csame[:, :M - 1]
-            newC[:, M:] = Csame[:, M:]
+            same = np.array([ts + PF[b, 0] + pair_between(prev_of(0), [(b, 0)], w),
+                             ts + PF[b, 1] + pair_between(prev_of(1), [(b, 1)], w)])
+            other = np.array([PF[b, 1] + pair_between(prev_of(0), [(b, 1)], w) + CR[a, b],
+                              PF[b, 0] + pair_between(prev_of(1), [(b, 0)], w) + CR[b, a]])
+            Csame = C + (same[:, None] + CR_by_hand[b].take(OT, axis=1))
+            Cother = C + tr + other[:, None]
+            i1, i0 = Cother.argmin(axis=1).tolist()
+            last = Csame[:, M - 1].tolist()
+            Csame[:, 1:M] = Csame[:, :M - 1]      # the other hand's last note is one more behind
+            Csame[0, 0] = Cother[1, i0]
+            Csame[1, 0] = Cother[0, i1]
+            pred[g] = (P + i0, i1)
             k = int(OT[M - 1])
             if k != NONE:
                 col = M + k
                 for h in (0, 1):
-                    if Csame[h, M - 1] < newC[h, col]:
-                        newC[h, col] = Csame[h, M - 1]
+                    if last[h] < Csame[h, col]:
+                        Csame[h, col] = last[h]
                         OTIME[h, col] = OTIME[h, M - 1]
                         merged[g, h] = True
                         mergek[g] = k
-            C = newC
+            C = Csame
         else:
             b1, b2 = tyl[s], tyl[s + 1]
             ts1, ts2 = travel1(a, b1, dt_same), travel1(a, b2, dt_same)

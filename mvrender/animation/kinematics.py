@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+FRAME_BLOCK = 1000   # frames solved together: their work stays in cache (no power of two: rows a page apart alias)
+
 
 def euler_matrices(angles_deg: np.ndarray) -> np.ndarray:
     """Rotation matrices ``Rx(rx) @ Rz(rz) @ Ry(ry)``.
@@ -12,83 +14,102 @@ def euler_matrices(angles_deg: np.ndarray) -> np.ndarray:
     returns    : (..., 3, 3) float64
     """
     a = np.radians(np.asarray(angles_deg, dtype=np.float64))
-    cx, sx = np.cos(a[..., 0]), np.sin(a[..., 0])
-    cz, sz = np.cos(a[..., 1]), np.sin(a[..., 1])
-    cy, sy = np.cos(a[..., 2]), np.sin(a[..., 2])
-    out = np.empty(a.shape[:-1] + (3, 3))
+    return np.moveaxis(_euler_frame_last(np.moveaxis(a, -1, 0)), (0, 1), (-2, -1))
+
+
+def _euler_frame_last(a: np.ndarray) -> np.ndarray:
+    """``Rx @ Rz @ Ry`` of radians a (3, ...) = (rx, rz, ry) → (3, 3, ...), in a's dtype."""
+    cx, sx = np.cos(a[0]), np.sin(a[0])
+    cz, sz = np.cos(a[1]), np.sin(a[1])
+    cy, sy = np.cos(a[2]), np.sin(a[2])
+    out = np.empty((3, 3) + a.shape[1:], dtype=a.dtype)
     # Rz @ Ry first, then Rx on the left (closed form of the product)
-    out[..., 0, 0] = cz * cy
-    out[..., 0, 1] = -sz
-    out[..., 0, 2] = cz * sy
-    m10, m11, m12 = sz * cy, cz, sz * sy
-    m20, m21, m22 = -sy, 0.0, cy
-    out[..., 1, 0] = cx * m10 - sx * m20
-    out[..., 1, 1] = cx * m11 - sx * m21
-    out[..., 1, 2] = cx * m12 - sx * m22
-    out[..., 2, 0] = sx * m10 + cx * m20
-    out[..., 2, 1] = sx * m11 + cx * m21
-    out[..., 2, 2] = sx * m12 + cx * m22
+    out[0, 0] = cz * cy
+    out[0, 1] = -sz
+    out[0, 2] = cz * sy
+    m10, m12 = sz * cy, sz * sy
+    out[1, 0] = cx * m10 + sx * sy
+    out[1, 1] = cx * cz
+    out[1, 2] = cx * m12 - sx * cy
+    out[2, 0] = sx * m10 - cx * sy
+    out[2, 1] = sx * cz
+    out[2, 2] = sx * m12 + cx * cy
     return out
 
 
 def forward_kinematics(parents: np.ndarray, offsets: np.ndarray, angles_deg: np.ndarray,
-                       root: np.ndarray | None = None, dtype=np.float64) -> np.ndarray:
-    """World transforms of every joint.
+                       root: np.ndarray | None = None, dtype=np.float64,
+                       joints: np.ndarray | None = None) -> np.ndarray:
+    """World transforms of every joint (or of ``joints`` only).
 
     parents    : (J,) int, parent index (-1 for a root); parents precede children
     offsets    : (J, 3) metres, joint origin in the parent's frame (a root's offset is its world position)
-    angles_deg : (F, J, 3) joint angles (rx, rz, ry), degrees
+    angles_deg : (F, J, 3) joint angles (rx, rz, ry), degrees (fastest with the frame axis contiguous)
     root       : optional (F, 4, 4) extra transform applied above every root
-    dtype      : of the result (float32 for a Motion, float64 for the IK solver)
-    returns    : (F, J, 4, 4) joint_world
+    dtype      : of the result and of the arithmetic (float32 for a Motion, float64 for the IK solver)
+    joints     : optional (N,) joint indices to return; only they and their ancestors are solved
+    returns    : (F, J, 4, 4) joint_world, or (F, N, 4, 4) with ``joints``
 
-    Internally the frame axis is last, so every product is a contiguous vector operation over frames.
+    Joints whose angles never change (nor their ancestors') are solved once. The others are solved in
+    blocks of FRAME_BLOCK frames with the frame axis last, so every product is a contiguous vector
+    operation over the frames of a block, and a block's work stays in cache.
     """
-    angles_deg = np.asarray(angles_deg, dtype=np.float64)
+    angles_deg = np.asarray(angles_deg)
     n_frames, n_joints = angles_deg.shape[:2]
-    # joints whose angles never change (and whose ancestors don't) are solved once and broadcast
-    varying = np.any(angles_deg != angles_deg[:1], axis=0).any(axis=-1)
+    wanted = np.arange(n_joints) if joints is None else np.asarray(joints, dtype=np.int64)
+    needed = np.zeros(n_joints, dtype=bool)
+    for j in wanted:
+        while j >= 0 and not needed[j]:
+            needed[j], j = True, parents[j]
+    varying = np.any(angles_deg != angles_deg[:1], axis=0).any(axis=1)
     moving = np.zeros(n_joints, dtype=bool)
-    for j in range(n_joints):
+    for j in np.flatnonzero(needed):
         moving[j] = varying[j] or root is not None or (parents[j] >= 0 and moving[parents[j]])
-    local = np.ascontiguousarray(np.moveaxis(euler_matrices(angles_deg[:, moving]), (0, 1), (3, 2)))
-    slot = np.cumsum(moving) - 1
-    first = euler_matrices(angles_deg[0])                               # (J, 3, 3)
-    rot = np.empty((n_joints, 3, 3, n_frames))
-    pos = np.empty((n_joints, 3, n_frames))
-    for j in range(n_joints):
-        p = parents[j]
-        if moving[j]:
-            L = local[:, :, slot[j]]
-        else:
-            L = first[j][:, :, None]
+    turning = varying & moving                       # the joints whose own rotation changes
+    slot, turning_slot = np.cumsum(needed) - 1, np.cumsum(turning) - 1
+    offsets = offsets.astype(dtype)
+    first = _euler_frame_last(np.radians(angles_deg[0].astype(dtype)).T)       # (3, 3, J)
+    block = min(FRAME_BLOCK, n_frames)
+    world = np.empty((int(needed.sum()), 4, 4, block), dtype=dtype)           # one block, frame axis last
+    world[:, 3, :3] = 0.0
+    world[:, 3, 3] = 1.0
+    for j in np.flatnonzero(needed & ~moving):  # constant: solved on one frame, kept for every block
+        p, out = parents[j], world[slot[j]]
         if p < 0:
-            if root is None:
-                rot[j] = L
-                pos[j] = offsets[j][:, None]
-                continue
-            P = np.moveaxis(root[:, :3, :3], 0, 2)
-            pp = np.moveaxis(root[:, :3, 3], 0, 1)
+            out[:3, :3] = first[:, :, j, None]
+            out[:3, 3] = offsets[j][:, None]
         else:
-            P, pp = rot[p], pos[p]
-        if not moving[j]:  # constant: compute on one frame, broadcast
-            P0, pp0 = P[:, :, :1], pp[:, :1]
-            rot[j] = np.einsum("rkf,kcf->rcf", P0, L)
-            pos[j] = np.einsum("rkf,k->rf", P0, offsets[j]) + pp0
-            continue
-        for r in range(3):
-            for c in range(3):
-                rot[j, r, c] = P[r, 0] * L[0, c] + P[r, 1] * L[1, c] + P[r, 2] * L[2, c]
-            o = offsets[j]
-            pos[j, r] = P[r, 0] * o[0] + P[r, 1] * o[1] + P[r, 2] * o[2] + pp[r]
-    world = np.zeros((n_frames, n_joints, 4, 4), dtype=dtype)
-    world[..., :3, :3] = np.moveaxis(rot, (0, 3), (1, 0))
-    world[..., :3, 3] = np.moveaxis(pos, (0, 2), (1, 0))
-    world[..., 3, 3] = 1.0
-    return world
+            P = world[slot[p], :3, :3, :1]
+            out[:3, :3] = np.einsum("rkf,kcf->rcf", P, first[:, :, j, None])
+            out[:3, 3] = np.einsum("rkf,k->rf", P, offsets[j]) + world[slot[p], :3, 3, :1]
+    result = np.empty((n_frames, len(wanted), 4, 4), dtype=dtype)
+    for f0 in range(0, n_frames, block):
+        f1 = min(f0 + block, n_frames)
+        w = world[..., :f1 - f0]
+        rad = np.radians(angles_deg[f0:f1].transpose(2, 1, 0)[:, turning], dtype=dtype)  # (3, Jt, B)
+        local = _euler_frame_last(rad)                                                  # (3, 3, Jt, B)
+        if root is not None:
+            root_rot = np.moveaxis(root[f0:f1, :3, :3].astype(dtype), 0, 2)
+            root_pos = np.moveaxis(root[f0:f1, :3, 3].astype(dtype), 0, 1)
+        for j in np.flatnonzero(moving):
+            p, out = parents[j], w[slot[j]]
+            L = local[:, :, turning_slot[j]] if turning[j] else first[:, :, j, None]
+            if p < 0 and root is None:
+                out[:3, :3] = L
+                out[:3, 3] = offsets[j][:, None]
+                continue
+            P, pp = (root_rot, root_pos) if p < 0 else (w[slot[p], :3, :3], w[slot[p], :3, 3])
+            np.einsum("rkf,kcf->rcf", P, L, out=out[:3, :3])
+            np.einsum("rkf,k->rf", P, offsets[j], out=out[:3, 3])
+            out[:3, 3] += pp
+        result[f0:f1] = (w if joints is None else w[slot[wanted]]).transpose(3, 0, 1, 2)
+    return result
 
 
 def transform_points(matrices: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply (..., 4, 4) transforms to (3,) or (..., 3) points → (..., 3)."""
+    """Apply (..., 4, 4) transforms to (3,) or (..., 3) points → (..., 3), float64."""
     points = np.asarray(points, dtype=np.float64)
+    if points.ndim == 1:  # one point for all: a sum of the matrices' columns
+        x, y, z = points
+        return matrices[..., :3, 0] * x + matrices[..., :3, 1] * y + matrices[..., :3, 2] * z + matrices[..., :3, 3]
     return (matrices[..., :3, :3] @ points[..., None])[..., 0] + matrices[..., :3, 3]

@@ -18,6 +18,7 @@ import re
 import struct
 import tomllib
 import warnings
+from bisect import bisect_right
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -38,7 +39,6 @@ SMPTE_FPS = {-24: 24.0, -25: 25.0, -29: 30000 / 1001, -30: 30.0}
 TD11_ONLY_NOTES = frozenset({22, 26})            # hi-hat edge notes only the Roland TD-11 sends
 GM_DRUM_CHANNEL = 9                              # 0-based (channel 10)
 MAX_DURATION_S = 24 * 3600.0                     # longer means corrupt delta times
-_DATA_BYTES = {0x8: 2, 0x9: 2, 0xA: 2, 0xB: 2, 0xC: 1, 0xD: 1, 0xE: 2}   # channel message data sizes
 _TYPE_RE = re.compile(r"[A-Z][A-Z0-9_]*")
 
 
@@ -234,65 +234,79 @@ def _parse_file(path: str, log) -> tuple[int, int, list[_Track]]:
 def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: str, log) -> _Track:
     """Decode one MTrk body data[pos:end] (offsets in errors are file offsets)."""
     tr, tick, status, n = _Track(index), 0, None, 0
-
-    def take(at: int, count: int) -> bytes:
-        if at + count > end:
-            raise IndexError
-        return data[at:at + count]
-
-    def varlen(at: int) -> tuple[int, int]:
-        value = 0
-        for i in range(4):
-            byte = take(at + i, 1)[0]
-            value = (value << 7) | (byte & 0x7F)
-            if byte < 0x80:
-                return value, at + i + 1
-        raise MidiError(f"variable-length number longer than 4 bytes at byte {at} (track {index})", path=path)
-
-    while pos < end:
-        start, n = pos, n + 1
+    notes, cc4 = tr.notes, tr.cc4
+    body, base = data[pos:end], pos      # indexing past the chunk raises IndexError
+    size, at = len(body), 0
+    while at < size:
+        start, n = at, n + 1
         try:
-            delta, pos = varlen(pos)
-            tick, byte, key = tick + delta, take(pos, 1)[0], (tick + delta, index, n)
-            if byte == 0xFF:
-                kind = take(pos + 1, 1)[0]
-                length, pos = varlen(pos + 2)
-                body, pos = take(pos, length), pos + length
-                if kind == 0x2F:
-                    break
-                if kind in (0x03, 0x51, 0x58):
-                    _meta(tr, key, kind, body, start, log)
-            elif byte in (0xF0, 0xF7):
-                length, pos = varlen(pos + 1)
-                body, pos = take(pos, length), pos + length
-                _sysex(tr, key, byte, body)
-            elif byte >= 0xF0:
-                raise MidiError(f"illegal status byte 0x{byte:02X} at byte {pos} (track {index}); a MIDI file "
-                                "allows only channel messages, F0/F7 sysex and FF meta events", path=path)
+            delta = body[at]
+            if delta < 0x80:
+                at += 1
             else:
+                delta, at = _varlen(body, at, base, index, path)
+            byte = body[at]
+            tick += delta
+            if byte < 0xF0:
                 if byte >= 0x80:
-                    status, pos = byte, pos + 1
+                    status, at = byte, at + 1
                 elif status is None:
-                    raise MidiError(f"data byte 0x{byte:02X} at byte {pos} with no running status "
+                    raise MidiError(f"data byte 0x{byte:02X} at byte {base + at} with no running status "
                                     f"(track {index})", path=path)
-                size = _DATA_BYTES[status >> 4]
-                body, pos = take(pos, size), pos + size
-                if any(b >= 0x80 for b in body):
-                    raise MidiError(f"status byte inside a channel message at byte {start} (track {index})",
-                                    path=path)
-                kind = status & 0xF0   # decoded by hand: mido's Message objects cost 8 µs each here
-                if kind == 0x90 and body[1] > 0:
-                    tr.notes.append((key, status & 0x0F, body[0], body[1]))
-                elif kind == 0xB0 and body[0] == 4:
-                    tr.cc4.append((key, status & 0x0F, body[1]))
+                kind = status & 0xF0
+                if kind == 0xC0 or kind == 0xD0:
+                    d0, d1, at = body[at], 0, at + 1
+                else:
+                    d0, d1, at = body[at], body[at + 1], at + 2
+                if d0 >= 0x80 or d1 >= 0x80:
+                    raise MidiError(f"status byte inside a channel message at byte {base + start} "
+                                    f"(track {index})", path=path)
+                # decoded by hand: mido's Message objects cost 8 µs each here
+                if kind == 0x90 and d1 > 0:
+                    notes.append(((tick, index, n), status & 0x0F, d0, d1))
+                elif kind == 0xB0 and d0 == 4:
+                    cc4.append(((tick, index, n), status & 0x0F, d1))
+            elif byte == 0xFF or byte == 0xF0 or byte == 0xF7:
+                if byte == 0xFF:
+                    kind, at = body[at + 1], at + 2
+                else:
+                    at += 1
+                length = body[at]
+                if length < 0x80:
+                    at += 1
+                else:
+                    length, at = _varlen(body, at, base, index, path)
+                if at + length > size:
+                    raise IndexError
+                payload, at = body[at:at + length], at + length
+                if byte != 0xFF:
+                    _sysex(tr, (tick, index, n), byte, payload)
+                elif kind == 0x2F:
+                    break
+                elif kind in (0x03, 0x51, 0x58):
+                    _meta(tr, (tick, index, n), kind, payload, base + start, log)
+            else:
+                raise MidiError(f"illegal status byte 0x{byte:02X} at byte {base + at} (track {index}); a MIDI "
+                                "file allows only channel messages, F0/F7 sysex and FF meta events", path=path)
         except IndexError:
             if not cut:
-                raise MidiError(f"event at byte {start} runs past the end of track {index}'s chunk "
+                raise MidiError(f"event at byte {base + start} runs past the end of track {index}'s chunk "
                                 f"(bad track length)", path=path) from None
-            log(f"track {index}: dropped the event cut off at byte {start}")
+            log(f"track {index}: dropped the event cut off at byte {base + start}")
             break
     tr.end_tick = tick
     return tr
+
+
+def _varlen(body: bytes, at: int, base: int, index: int, path: str) -> tuple[int, int]:
+    """The variable-length number at body[at] → (value, offset after it); ``base``: body's file offset."""
+    value = 0
+    for i in range(4):
+        byte = body[at + i]
+        value = (value << 7) | (byte & 0x7F)
+        if byte < 0x80:
+            return value, at + i + 1
+    raise MidiError(f"variable-length number longer than 4 bytes at byte {base + at} (track {index})", path=path)
 
 
 def _meta(tr: _Track, key, kind: int, body: bytes, at: int, log):
@@ -388,6 +402,8 @@ def _beat_grid(tmap: _TempoMap, meters: list[tuple[float, int, int]], end_q: flo
 # ---------------------------------------------------------------- the drum part
 
 def _merged(tracks: list[_Track], attr: str) -> list:
+    if len(tracks) == 1:  # one track's events are in key order already
+        return list(getattr(tracks[0], attr))
     return sorted(e for t in tracks for e in getattr(t, attr))
 
 
@@ -402,24 +418,28 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
     seconds = (lambda tick: tick * tick_s) if smpte else (lambda tick: float(tmap.q_to_s(tick / division)))
     quarters = (lambda tick: float(tmap.s_to_q(tick * tick_s))) if smpte else (lambda tick: tick / division)
 
-    switches = {c: [((-1,), c == GM_DRUM_CHANNEL)] for c in range(16)}   # (key, is drum) per channel
+    switch_keys = {c: [(-1,)] for c in range(16)}         # per channel: from which key on ...
+    switch_drum = {c: [c == GM_DRUM_CHANNEL] for c in range(16)}   # ... it is a drum part
     for key, ch, drum in _merged(context, "drum_parts"):
         for c in range(16) if ch is None else [ch]:
-            switches[c].append((key, drum if ch is not None else c == GM_DRUM_CHANNEL))
+            switch_keys[c].append(key)
+            switch_drum[c].append(drum if ch is not None else c == GM_DRUM_CHANNEL)
 
-    def is_drum(key, ch: int) -> bool:
+    def on_drums(rows: list) -> list:
+        """The rows (key, channel0, ...) played on a drum part, in order."""
         if drum_channel is not None:
-            return ch == drum_channel - 1
-        return [d for k, d in switches[ch] if k <= key][-1]
+            return [r for r in rows if r[1] == drum_channel - 1]
+        if all(len(keys) == 1 for keys in switch_keys.values()):   # no drum-part SysEx
+            return [r for r in rows if r[1] == GM_DRUM_CHANNEL]
+        return [r for r in rows if switch_drum[r[1]][bisect_right(switch_keys[r[1]], r[0]) - 1]]
 
     seen, hits, doubles = set(), [], 0
-    for key, ch, note, vel in _merged(chosen, "notes"):
-        if is_drum(key, ch):
-            if (ch, key[0], note, vel) in seen:
-                doubles += 1
-                continue
-            seen.add((ch, key[0], note, vel))
-            hits.append((key, ch, note, vel))
+    for key, ch, note, vel in on_drums(_merged(chosen, "notes")):
+        if (ch, key[0], note, vel) in seen:
+            doubles += 1
+            continue
+        seen.add((ch, key[0], note, vel))
+        hits.append((key, ch, note, vel))
     name, table = "gm", dict(note_map)
     if td11 and TD11_ONLY_NOTES & {h[2] for h in hits}:
         name, table = "td11", {**table, **td11}
@@ -436,7 +456,7 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
         listed = ", ".join(f"{n}x{c}" for n, c in sorted(unmapped.items()))
         log(f"{sum(unmapped.values())} note-ons not in the {name} note map were skipped (note x count: {listed})")
 
-    cc = [(k[0], v) for k, c, v in _merged(chosen, "cc4") if is_drum(k, c)]
+    cc = [(k[0], v) for k, c, v in on_drums(_merged(chosen, "cc4"))]
     cc_ticks = np.array([t for t, _ in cc], dtype=np.float64)
     cc_secs = cc_ticks * tick_s if smpte else np.asarray(tmap.q_to_s(cc_ticks / division), dtype=np.float64)
     pedal = np.stack([cc_secs, 1.0 - np.array([v for _, v in cc], dtype=np.float64) / 127], -1) if cc else []

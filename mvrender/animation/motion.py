@@ -20,7 +20,7 @@ import numpy as np
 from mvrender.animation.events import DrumEvent
 from mvrender.animation.kinematics import forward_kinematics, transform_points
 from mvrender.animation.kit import (BEATER_LENGTH, BEATER_RADIUS, BEATER_REST_DEG, FOOTBOARD_DOWN_DEG,
-                                    FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, Kit, _rigid, axis_angle)
+                                    FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, Kit, _rigid)
 from mvrender.animation.kit import FOOT_BALL_ON_BOARD
 from mvrender.animation.poses import FOOT_LIFT, PoseLibrary
 from mvrender.animation.secondary import beat_nod, cymbal_angles, head_follow
@@ -115,38 +115,36 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     """Sample the performance at ``times`` (T,) seconds → Motion."""
     times = np.asarray(times, dtype=np.float64)
     sk = lib.skeleton
-    T, J = len(times), len(sk.joints)
+    T = len(times)
     params = kit.params
-    angles = np.repeat(lib.base[None], T, axis=0)
+    angles = np.repeat(lib.base[:, :, None], T, axis=2).transpose(2, 0, 1)   # (T, J, 3), frames contiguous
     ev_times = np.array([e.time_s for e in perf.events])
     ev_types = [e.type for e in perf.events]
     ev_vel = np.array([e.velocity01 for e in perf.events])
+    ev_piece = np.array([kit.events[t].piece for t in ev_types], dtype=str)
     limbs = np.array(perf.limbs)
     frac = board_fraction()
 
     # -- parts whose state the strokes depend on: hi-hat openness first (its foot), cymbals --------
-    part_world: dict[str, np.ndarray] = {}
     rest_parts = kit.rest_parts()
+    part_names = sorted([*rest_parts, "stick.L", "stick.R"])
+    part_world = np.empty((T, len(part_names), 4, 4), dtype=np.float32)
+    part = {name: part_world[:, i] for i, name in enumerate(part_names)}    # (T, 4, 4) each
     hat_piece = next((n for n, p in kit.pieces.items() if p.kind == "hihat"), None)
     hat_pedal = kit.pedal_name_of_piece(hat_piece) if hat_piece else None
     hat_foot = kit.spec.pedals[hat_pedal].foot if hat_pedal else None
     hat_h = _foot_level_track(perf, kit, hat_foot, frac)
-    hat_open_at = lambda tt: pedal_level(hat_h(tt), frac)  # noqa: E731  openness 0 closed … 1 open
+    hat_h_frames = hat_h(times)
     for name, m in rest_parts.items():
         if name.startswith("cymbal."):
             piece = name.split(".", 1)[1]
-            sel = np.array([kit.events[t].piece == piece for t in ev_types], dtype=bool) if len(ev_types) else \
-                np.zeros(0, bool)
+            sel = ev_piece == piece
             eta, amax, beta = kit.cymbal_params(piece)
-            ang = cymbal_angles(ev_times[sel], ev_vel[sel], times, eta, amax, beta)
-            R = np.repeat(m[None], T, axis=0)
-            R[:, :3, :3] = m[:3, :3] @ axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(ang))
-            part_world[name] = R
+            _swing_frames(m, cymbal_angles(ev_times[sel], ev_vel[sel], times, eta, amax, beta), part[name])
         elif name == "hihat.top":
-            lift = hat_open_at(times) * kit.pieces[hat_piece].open_gap
-            M = np.repeat(m[None], T, axis=0)
-            M[:, :3, 3] += lift[:, None] * m[:3, 1]
-            part_world[name] = M
+            lift = pedal_level(hat_h_frames, frac) * kit.pieces[hat_piece].open_gap   # openness 0 … 1
+            part[name][:] = m
+            part[name][:, :3, 3] = m[:3, 3] + lift[:, None] * m[:3, 1]
 
     # -- hit sites (they ride on the moving parts) at the event times, for contact correction ------
     sites_def = _hit_sites(kit)
@@ -157,7 +155,7 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
             return np.repeat(local[None], len(t), axis=0)
         if part == "hihat.top":
             m = rest_parts[part]
-            lift = hat_open_at(t) * kit.pieces[hat_piece].open_gap
+            lift = pedal_level(hat_h(t), frac) * kit.pieces[hat_piece].open_gap
             return transform_points(m, local)[None] + lift[:, None] * m[:3, 1]
         return np.repeat(transform_points(rest_parts[part], local)[None], len(t), axis=0)  # swing is 0 at a hit
 
@@ -166,21 +164,27 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     for limb in ("L", "R", "LF", "RF"):
         idx = np.flatnonzero(limbs == limb) if len(limbs) else np.zeros(0, int)
         chain = lib.chain_indices(limb)
-        strokes, levels = [], []
-        for i in idx:
+        offsets = np.zeros((len(idx), 3))   # how far each event's hit point has moved from the rest kit's
+        if limb in ("L", "R"):
+            types_here = np.array([ev_types[i] for i in idx], dtype=str)
+            for t in np.unique(types_here):
+                of_type = types_here == t
+                offsets[of_type] = hit_at(t, ev_times[idx[of_type]]) - kit.hit_point(t)
+        strokes, diffs = [], {}
+        moved = np.any(np.abs(offsets) > 1e-6, axis=1)
+        for i, offset, off in zip(idx, offsets, moved):
             t = ev_types[i]
             key = (limb, t)
             if key not in lib.down:
                 continue
-            down, up = lib.down[key], lib.up[key]
+            down = lib.down[key]
+            if key not in diffs:
+                diffs[key] = (lib.up[key].angles - down.angles, kit.events[t].el)
+            diff, el = diffs[key]
             d = down.angles
-            if limb in ("L", "R") and down.jac_pinv is not None:
-                offset = hit_at(t, ev_times[i:i + 1])[0] - kit.hit_point(t)
-                if np.any(np.abs(offset) > 1e-6):
-                    d = d + (down.jac_pinv @ offset).reshape(d.shape)
-            el = kit.events[t].el
-            strokes.append(StrokeEvent(ev_times[i], t, float(ev_vel[i]), el, d, up.angles - down.angles))
-            levels.append(StrokeEvent(ev_times[i], t, float(ev_vel[i]), el, _ZERO1, _ONE1))
+            if off and down.jac_pinv is not None:
+                d = d + (down.jac_pinv @ offset).reshape(d.shape)
+            strokes.append(StrokeEvent(ev_times[i], t, float(ev_vel[i]), el, d, diff))
         idle = lib.idle[limb]
         if limb in ("L", "R"):
             track = build_track(strokes, idle, params.delta, params.a, ARM_SCRIPT)
@@ -193,7 +197,7 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
             ref = _foot_ref(lib, limb, "HIHATPEDAL")
             if ref is not None:
                 down_a, diff = ref
-                angles[:, chain] = down_a[None] + hat_h(times)[:, None, None] * diff[None]
+                angles[:, chain] = down_a[None] + hat_h_frames[:, None, None] * diff[None]
             continue
         angles[:, chain] = build_track(strokes, idle, params.delta, params.a, LEG_SCRIPT,
                                        lift_travel=False).sample(times)
@@ -201,11 +205,12 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         for pname, pedal in kit.spec.pedals.items():
             if pedal.foot != limb or kit.pieces[pedal.piece].kind != "kick":
                 continue
-            mine = [lv for lv in levels if kit.events[lv.type].piece == pedal.piece]
+            mine = [StrokeEvent(e.time_s, e.type, e.velocity, e.el, _ZERO1, _ONE1) for e in strokes
+                    if kit.events[e.type].piece == pedal.piece]
             track = build_track(mine, _ONE1, params.delta, params.a, {0: (1.0,), 1: (1.0,)}, lift_travel=False)
             pedal_h[pname] = track.sample(times)[:, 0, 0]
     if hat_pedal is not None:
-        pedal_h[hat_pedal] = hat_h(times)
+        pedal_h[hat_pedal] = hat_h_frames
 
     # -- head follows the hands; the neck nods on the beat -------------------------------------------
     hand_idx = [i for i in range(len(limbs)) if limbs[i] in ("L", "R") and ev_types[i] in lib.head]
@@ -225,58 +230,67 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         b = pedal_level(h, frac) if h is not None else np.ones(T)
         m = rest_parts[f"footboard.{pname}"]
         ang = FOOTBOARD_DOWN_DEG + (FOOTBOARD_UP_DEG - FOOTBOARD_DOWN_DEG) * b
-        part_world[f"footboard.{pname}"] = _rot_x_frames(m[:3, 3], ang)
+        _swing_frames(_rigid(np.eye(3), m[:3, 3]), ang, part[f"footboard.{pname}"])
         if f"beater.{pname}" in rest_parts:
             contact = kit.beater_contact_angle()
-            part_world[f"beater.{pname}"] = _rot_x_frames(rest_parts[f"beater.{pname}"][:3, 3],
-                                                          contact + (BEATER_REST_DEG - contact) * b)
+            _swing_frames(_rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
+                          contact + (BEATER_REST_DEG - contact) * b, part[f"beater.{pname}"])
     for side in ("L", "R"):
-        part_world[f"stick.{side}"] = joint_world[:, sk.index(f"grip.{side}")]
+        part[f"stick.{side}"][:] = joint_world[:, sk.index(f"grip.{side}")]
 
     # -- sites --------------------------------------------------------------------------------------------
     p = sk.proportions
-    sites: dict[str, np.ndarray] = {}
+    beaters = {pname: "R" if pedal.foot == "RF" else "L" for pname, pedal in kit.spec.pedals.items()
+               if f"beater.{pname}" in part}
+    site_names = sorted({*(f"{s}.{side}" for s in ("stick_tip", "foot") for side in ("L", "R")),
+                         *(f"beater.{side}" for side in beaters.values()), *(f"hit.{t}" for t in sites_def)})
+    site_world = np.empty((T, len(site_names), 3), dtype=np.float32)
+    sites = {name: site_world[:, i] for i, name in enumerate(site_names)}     # (T, 3) each
     for side in ("L", "R"):
-        sites[f"stick_tip.{side}"] = transform_points(joint_world[:, sk.index(f"grip.{side}")],
-                                                      np.array([0.0, -p.stick_tip, 0.0]))
-        sites[f"foot.{side}"] = joint_world[:, sk.index(f"toe.{side}"), :3, 3]
-    for pname, pedal in kit.spec.pedals.items():
-        if f"beater.{pname}" in part_world:
-            side = "R" if pedal.foot == "RF" else "L"
-            head = transform_points(part_world[f"beater.{pname}"], np.array([0.0, BEATER_LENGTH, 0.0]))
-            sites[f"beater.{side}"] = head - np.array([0.0, 0.0, BEATER_RADIUS])
-    for t, (part, local) in sites_def.items():
-        if part is None:
-            sites[f"hit.{t}"] = np.repeat(local[None], T, axis=0)
-        else:
-            sites[f"hit.{t}"] = transform_points(part_world[part], local)
+        grip = joint_world[:, sk.index(f"grip.{side}")]
+        sites[f"stick_tip.{side}"][:] = transform_points(grip, np.array([0.0, -p.stick_tip, 0.0]))
+        sites[f"foot.{side}"][:] = joint_world[:, sk.index(f"toe.{side}"), :3, 3]
+    for pname, side in beaters.items():
+        head = transform_points(part[f"beater.{pname}"], np.array([0.0, BEATER_LENGTH, 0.0]))
+        sites[f"beater.{side}"][:] = head - np.array([0.0, 0.0, BEATER_RADIUS])
+    for t, (name, local) in sites_def.items():
+        sites[f"hit.{t}"][:] = local if name is None else transform_points(part[name], local)
 
-    part_names = sorted(part_world)
-    site_names = sorted(sites)
-    events = np.zeros(len(perf.events), dtype=EVENT_DTYPE)
-    for i, e in enumerate(perf.events):
-        events[i] = (e.time_s, e.type, perf.limbs[i], e.velocity01)
     return Motion(
         frame_times=times,
         joint_names=np.array(sk.names),
-        joint_world=joint_world.astype(np.float32),
+        joint_world=joint_world,
         part_names=np.array(part_names),
-        part_world=np.stack([part_world[n] for n in part_names], 1).astype(np.float32),
+        part_world=part_world,
         site_names=np.array(site_names),
-        site_world=np.stack([sites[n] for n in site_names], 1).astype(np.float32),
-        events=events,
+        site_world=site_world,
+        events=_event_table(perf),
     )
 
 
-def _rot_x_frames(origin: np.ndarray, deg: np.ndarray) -> np.ndarray:
-    M = np.repeat(np.eye(4)[None], len(deg), axis=0)
-    M[:, :3, :3] = axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(deg))
-    M[:, :3, 3] = origin
-    return M
+def _event_table(perf: Performance) -> np.ndarray:
+    """The played events as the Motion's structured array (EVENT_DTYPE), one row each."""
+    events = np.zeros(len(perf.events), dtype=EVENT_DTYPE)
+    events["time_s"] = [e.time_s for e in perf.events]
+    events["type"] = [e.type for e in perf.events]
+    events["limb"] = perf.limbs
+    events["velocity"] = [e.velocity01 for e in perf.events]
+    return events
+
+
+def _swing_frames(rest: np.ndarray, deg: np.ndarray, out: np.ndarray) -> None:
+    """``rest @ Rx(deg)`` per frame into ``out`` (T, 4, 4): a (4, 4) rest transform turned (T,) degrees about
+    its local +X."""
+    rad = np.radians(deg)
+    c, s = np.cos(rad)[:, None], np.sin(rad)[:, None]
+    out[:] = rest
+    out[:, :3, 1] = c * rest[:3, 1] + s * rest[:3, 2]
+    out[:, :3, 2] = c * rest[:3, 2] - s * rest[:3, 1]
 
 
 TRAVEL_CHECKS = np.linspace(0.04, 0.96, 24)  # where along a segment the stick path is checked
 LIFT_STEPS = (0.15, 0.3, 0.5, 0.75, 1.0)     # extra lift (fractions of UP − DOWN) tried, in order
+TRAVEL_DEPTH = 0.004                          # metres a travelling stick or hand may sink into a piece
 
 
 def clear_travel(track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
@@ -304,7 +318,6 @@ def clear_travel(track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
         cache = (kit, Solver(lib.skeleton, lib.base, kit_obstacles(kit, lib.skeleton, lib.base)))
         lib._solver_cache = cache
     solver = cache[1]
-    chain = lib.chain_indices(limb)
     if track.diffs is None:
         return 0
     pieces = [kit.events[t].piece if t else "" for t in track.types]
@@ -321,9 +334,6 @@ def clear_travel(track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
         a, b = track.poses[pending], track.poses[pending + 1]
         poses = a[:, None] + (b - a)[:, None] * s[None, :, None, None] + \
             track.lift[pending][:, None] * bump[None, :, None, None]
-        full = np.repeat(lib.base[None], poses.shape[0] * poses.shape[1], axis=0)
-        full[:, chain] = poses.reshape(-1, *poses.shape[2:])
-        world = forward_kinematics(lib.skeleton.parents, lib.skeleton.offsets, full)
         allowed = []
         for k in pending:  # the piece struck at a segment's end may be touched; travel touches none
             if track.kinds[k] == DOWN_SEG:
@@ -332,8 +342,8 @@ def clear_travel(track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
                 allowed.append(pieces[k])
             else:
                 allowed.append("")
-        depth = solver.penetration(limb, world, np.repeat(np.array(allowed, dtype=object), len(u)))
-        bad_seg = (depth.max(axis=1) > 0.004).reshape(len(pending), len(u)).any(axis=1)
+        sunk = solver.sinks(limb, poses.reshape(-1, *poses.shape[2:]), np.repeat(allowed, len(u)), TRAVEL_DEPTH)
+        bad_seg = sunk.reshape(len(pending), len(u)).any(axis=1)
         if extra > 0:
             raised += int((~bad_seg).sum())
         pending = pending[bad_seg]

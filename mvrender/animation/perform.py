@@ -47,17 +47,24 @@ def beat_track(midi: MidiRead, events, limbs) -> tuple[np.ndarray, np.ndarray]:
         beats = np.asarray(midi.beats, dtype=np.float64)
         strength = np.full(len(beats), 0.55)
         if len(midi.downbeats):
-            is_down = np.min(np.abs(beats[:, None] - np.asarray(midi.downbeats)[None]), axis=1) < 1e-3
-            strength[is_down] = 1.0
+            strength[_nearest_gap(beats, np.asarray(midi.downbeats, dtype=np.float64)) < 1e-3] = 1.0
     else:
         beats = np.array([e.time_s for e, limb in zip(events, limbs) if e.type == "SNARE" and limb == "L"])
         strength = np.full(len(beats), 0.8)
     if len(times) and len(beats):
-        near = np.min(np.abs(beats[:, None] - times[None]), axis=1) if len(times) < 200000 else 0.0
-        strength = np.where(near < 0.25, strength, 0.0)
+        strength = np.where(_nearest_gap(beats, times) < 0.25, strength, 0.0)
     elif len(beats):
         strength = np.zeros(len(beats))
     return beats, strength
+
+
+def _nearest_gap(t: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """For each time t (N,), the distance (N,) to the nearest of ``others`` (M,) s, M >= 1."""
+    others = np.sort(others)
+    k = np.searchsorted(others, t)
+    after = others[np.minimum(k, len(others) - 1)]
+    before = others[np.maximum(k - 1, 0)]
+    return np.minimum(np.abs(t - after), np.abs(t - before))
 
 
 def frame_times(duration_s: float, fps: float) -> np.ndarray:

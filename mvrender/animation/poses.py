@@ -13,6 +13,7 @@ import hashlib
 import math
 import tomllib
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,9 @@ STROKE_HEIGHT = 0.30        # metres the stick tip rises from DOWN to UP (profil
 UP_EXTRA_ANGLE = 38.0       # degrees the stick turns upwards from DOWN to UP
 FOOT_LIFT = 0.045           # metres the ball of the foot hovers above the resting board in UP
 TIP_TOLERANCE = 0.5e-3      # metres: a solve worse than this is reported
+NEAR_MARGIN = 1e-4          # metres added to the bounding spheres of the obstacles, for rounding
+NEAR_BLOCK = 1024           # points per matrix product in Obstacles.near: products this thin stay on one
+                            # BLAS thread, far cheaper than waking a thread pool (on a busy machine above all)
 
 
 def base_angles(skeleton: Skeleton) -> np.ndarray:
@@ -107,25 +111,85 @@ class Obstacles:
 
     def distances(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distances (P, C) to the cylinders and shells and (P, K) to the capsules, metres."""
-        q = pts[:, None, :] - self.cyl_c[None]
-        h = np.einsum("pcj,cj->pc", q, self.cyl_n)
-        rho = np.sqrt(np.maximum(np.einsum("pcj,pcj->pc", q, q) - h * h, 0.0))
-        lo = np.broadcast_to(self.cyl_h[None, :, 0], h.shape).copy()
-        hi = np.broadcast_to(self.cyl_h[None, :, 1], h.shape).copy()
-        shell = np.flatnonzero(self.cyl_shell > 0)
+        n_cyl, n_all = len(self.cyl_c), len(self.cyl_c) + len(self.cap_a)
+        point, obstacle = np.divmod(np.arange(len(pts) * n_all), n_all)
+        d = self.pair_distances(pts[point], obstacle).reshape(len(pts), n_all)
+        return d[:, :n_cyl], d[:, n_cyl:]
+
+    def pair_distances(self, pts: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
+        """Signed distance (N,) of each point (N, 3) to one obstacle (N,) each, metres.
+
+        Obstacles are numbered cylinders and shells first (0..C-1), then capsules (C..C+K-1).
+        """
+        out = np.empty(len(pts))
+        is_cyl = obstacle < len(self.cyl_c)
+        cyl, cap = np.flatnonzero(is_cyl), np.flatnonzero(~is_cyl)
+        out[cyl] = self._cylinder_distances(np.take(pts, cyl, axis=0), obstacle[cyl])
+        out[cap] = self._capsule_distances(np.take(pts, cap, axis=0), obstacle[cap] - len(self.cyl_c))
+        return out
+
+    def _cylinder_distances(self, pts: np.ndarray, c: np.ndarray) -> np.ndarray:
+        q = pts - np.take(self.cyl_c, c, axis=0)
+        h = np.einsum("nj,nj->n", q, np.take(self.cyl_n, c, axis=0))
+        rho = np.sqrt(np.maximum(np.einsum("nj,nj->n", q, q) - h * h, 0.0))
+        lo, hi = np.take(self.cyl_h[:, 0], c), np.take(self.cyl_h[:, 1], c)
+        shell = np.flatnonzero(np.take(self.cyl_shell, c) > 0)
         if len(shell):  # cymbals: the slab follows the lathe profile
-            d = self.cyl_shell[shell][None]
-            top = cymbal_top(d, np.minimum(rho[:, shell], 0.5 * d))
-            lo[:, shell] += top
-            hi[:, shell] += top
+            d = self.cyl_shell[c[shell]]
+            top = cymbal_top(d, np.minimum(rho[shell], 0.5 * d))
+            lo[shell] += top
+            hi[shell] += top
         dy = np.abs(h - 0.5 * (lo + hi)) - 0.5 * (hi - lo)
-        dx = np.maximum(rho - self.cyl_r[None, :, 1], self.cyl_r[None, :, 0] - rho)
-        d_cyl = np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + np.minimum(np.maximum(dx, dy), 0)
+        dx = np.maximum(rho - np.take(self.cyl_r[:, 1], c), np.take(self.cyl_r[:, 0], c) - rho)
+        return np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + np.minimum(np.maximum(dx, dy), 0)
+
+    def _capsule_distances(self, pts: np.ndarray, k: np.ndarray) -> np.ndarray:
         ab = self.cap_b - self.cap_a
-        t = np.clip(np.einsum("pkj,kj->pk", pts[:, None] - self.cap_a[None], ab) / np.sum(ab * ab, -1), 0, 1)
-        closest = self.cap_a[None] + t[..., None] * ab[None]
-        d_cap = np.linalg.norm(pts[:, None] - closest, axis=-1) - self.cap_r
-        return d_cyl, d_cap
+        a, ab_k = np.take(self.cap_a, k, axis=0), np.take(ab, k, axis=0)
+        t = np.clip(np.einsum("nj,nj->n", pts - a, ab_k) / np.take(np.sum(ab * ab, -1), k), 0, 1)
+        v = pts - (a + t[:, None] * ab_k)
+        return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]) - np.take(self.cap_r, k)
+
+    def near(self, pts: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(point index, obstacle index) pairs, (N,) each, that may lie closer than ``reach`` (P,) metres.
+
+        pts: (P, 3). Conservative: every pair whose ``pair_distances`` is below the reach is listed (and
+        some farther ones). Each obstacle lies in a bounding sphere (centre c, radius R) such that its
+        distance is at least (|p - c| - R) / sqrt(2) outside it, so a pair is listed when
+        |p - c| < R + sqrt(2) reach; that test is one matrix product over all pairs.
+        """
+        centre, radius = self._bounding_spheres
+        k = math.sqrt(2.0)
+        r = np.maximum(np.asarray(reach, dtype=np.float64), 0.0)
+        # |p - c|^2 - (R + k r)^2 < 0, written as a product of per-point and per-obstacle terms
+        lhs = np.column_stack([pts, np.ones(len(pts)), np.einsum("pj,pj->p", pts, pts) - (k * r) ** 2, r])
+        rhs = np.vstack([-2.0 * centre.T, np.einsum("oj,oj->o", centre, centre) - radius ** 2,
+                         np.ones(len(radius)), -2.0 * k * radius])
+        close = np.empty((len(pts), len(radius)), dtype=bool)
+        for a in range(0, len(pts), NEAR_BLOCK):
+            np.less(lhs[a:a + NEAR_BLOCK] @ rhs, 0.0, out=close[a:a + NEAR_BLOCK])
+        return np.divmod(np.flatnonzero(close), len(radius))
+
+    @cached_property
+    def _bounding_spheres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (C+K, 3) and radii (C+K,), metres, with room for rounding (NEAR_MARGIN).
+
+        A cylinder's distance is at least max(rho - outer radius, |h - mid| - half height) (radial and
+        axial coordinates about its slab), which is at least (|p - c| - R) / sqrt(2) outside the sphere
+        around the slab; a shell's slab spans its profile, which falls from the bell's top to the edge.
+        A capsule's distance is at least |p - c| - R for the sphere around its ends.
+        """
+        lo, hi = self.cyl_h[:, 0].copy(), self.cyl_h[:, 1].copy()
+        shell = self.cyl_shell > 0
+        d = self.cyl_shell[shell]
+        lo[shell] += cymbal_top(d, 0.5 * d)
+        hi[shell] += cymbal_top(d, np.zeros_like(d))
+        cyl_centre = self.cyl_c + 0.5 * (lo + hi)[:, None] * self.cyl_n
+        cyl_radius = np.hypot(self.cyl_r[:, 1], 0.5 * (hi - lo))
+        cap_centre = 0.5 * (self.cap_a + self.cap_b)
+        cap_radius = 0.5 * np.linalg.norm(self.cap_b - self.cap_a, axis=-1) + self.cap_r
+        return (np.concatenate([cyl_centre, cap_centre]),
+                np.concatenate([cyl_radius, cap_radius]) + NEAR_MARGIN)
 
 
 def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
@@ -157,6 +221,7 @@ def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
                      col(cap, 0), col(cap, 1), col(cap, 2), tuple(r[3] for r in cap))
 
 
+HAND_JOINTS = ("elbow", "wrist", "grip")   # what a hand's sample points follow
 CLEARANCE = 0.006          # metres kept between a limb or stick and anything it does not play
 COLLISION_WEIGHT = 400.0   # residual per metre of penetration (the tip weighs 1000 per metre)
 
@@ -192,23 +257,59 @@ class Solver:
         """Points along the limb (and stick) for world (..., J, 4, 4) → (..., P, 3), their radii (P,),
         and whether each may touch the piece being struck (P,)."""
         if limb in ("L", "R"):
-            e = world[..., self.sk.index(f"elbow.{limb}"), :3, 3]
-            w = world[..., self.sk.index(f"wrist.{limb}"), :3, 3]
-            g = world[..., self.sk.index(f"grip.{limb}"), :, :]
-            fr = np.array([0.3, 0.5, 0.65, 0.8, 0.92, 1.0])
-            local = np.stack([np.zeros_like(fr), -fr * self.p.stick_tip, np.zeros_like(fr)], -1)  # (6, 3)
-            stick = np.einsum("...ij,pj->...pi", g[..., :3, :3], local) + g[..., None, :3, 3]
-            arm = [e + (w - e) * f for f in (0.35, 0.7, 1.0)] + [0.5 * (w + g[..., :3, 3]), g[..., :3, 3]]
-            pts = np.concatenate([np.stack(arm, -2), stick], -2)
-            radii = np.array([0.035, 0.032, 0.03, 0.04, 0.04] + [0.008] * 6)
-            may_touch = np.array([False] * 8 + [True] * 3)   # the stick's front part meets its piece
-            return pts, radii, may_touch
+            return self._hand_samples(*(world[..., self.sk.index(f"{j}.{limb}"), :, :] for j in HAND_JOINTS))
         side = "L" if limb == "LF" else "R"
         hip = world[..., self.sk.index(f"hip.{side}"), :3, 3]
         knee = world[..., self.sk.index(f"knee.{side}"), :3, 3]
         ankle = world[..., self.sk.index(f"ankle.{side}"), :3, 3]
         pts = np.stack([hip + (knee - hip) * 0.7, knee, knee + (ankle - knee) * 0.4, knee + (ankle - knee) * 0.8], -2)
         return pts, np.array([0.06, 0.055, 0.045, 0.04]), np.zeros(4, dtype=bool)
+
+    def _hand_samples(self, elbow: np.ndarray, wrist: np.ndarray, grip: np.ndarray):
+        """``samples`` of a hand from the world transforms (..., 4, 4) of its elbow, wrist and grip."""
+        e, w, g = elbow[..., :3, 3], wrist[..., :3, 3], grip
+        along = -np.array([0.3, 0.5, 0.65, 0.8, 0.92, 1.0]) * self.p.stick_tip   # (6,) down the stick's local Y
+        stick = g[..., None, :3, 1] * along[:, None] + g[..., None, :3, 3]
+        arm = [e + (w - e) * f for f in (0.35, 0.7, 1.0)] + [0.5 * (w + g[..., :3, 3]), g[..., :3, 3]]
+        pts = np.concatenate([np.stack(arm, -2), stick], -2)
+        radii = np.array([0.035, 0.032, 0.03, 0.04, 0.04] + [0.008] * 6)
+        may_touch = np.array([False] * 8 + [True] * 3)   # the stick's front part meets its piece
+        return pts, radii, may_touch
+
+    def sinks(self, limb: str, chain_angles: np.ndarray, target_pieces: np.ndarray, depth: float) -> np.ndarray:
+        """Which hand poses sink a sample point more than ``depth`` metres into what they must clear.
+
+        chain_angles  : (N, C, 3) degrees of the hand's chain (the rest of the body at the base pose)
+        target_pieces : (N,) the piece each pose strikes ("" for none)
+        returns       : (N,) bool, the same as ``penetration(limb, world, target_pieces).max(axis=1) > depth``
+
+        Only the arm is posed, and only the pairs of sample point and obstacle that ``Obstacles.near``
+        cannot rule out are measured.
+        """
+        sk, obs = self.sk, self.obstacles
+        n = len(chain_angles)
+        angles = np.repeat(self.base[None], n, axis=0)
+        angles[:, [sk.index(j) for j in chain_of(limb)]] = chain_angles
+        arm = forward_kinematics(self.parents, self.offsets, angles,
+                                 joints=[sk.index(f"{j}.{limb}") for j in HAND_JOINTS])
+        pts, radii, _ = self._hand_samples(arm[:, 0], arm[:, 1], arm[:, 2])       # (N, P, 3)
+        n_points = pts.shape[1]
+        limit = radii + CLEARANCE
+        point, obstacle = obs.near(pts.reshape(-1, 3), np.tile(limit - depth, n))
+        pose, k = np.divmod(point, n_points)
+        names = sorted(set(obs.cyl_piece + obs.cap_piece))
+        code = {name: i for i, name in enumerate(names)}
+        piece_of = np.array([code[x] for x in obs.cyl_piece + obs.cap_piece])
+        pieces, which = np.unique(np.asarray(target_pieces, dtype=str), return_inverse=True)
+        target = np.array([code.get(x, -1) for x in pieces], dtype=np.int64)[which]
+        # the stick (not the hand) may touch the cylinders of the piece it strikes; no capsule of it counts
+        own = np.take(piece_of, obstacle) == np.take(target, pose)
+        keep = np.flatnonzero(~(own & ((obstacle >= len(obs.cyl_piece)) | (k >= 5))))
+        point, obstacle, pose, k = point[keep], obstacle[keep], pose[keep], k[keep]
+        d = obs.pair_distances(np.take(pts.reshape(-1, 3), point, axis=0), obstacle)
+        out = np.zeros(n, dtype=bool)
+        out[pose[np.take(limit, k) - d > depth]] = True
+        return out
 
     def penetration(self, limb: str, world: np.ndarray, target_piece) -> np.ndarray:
         """How far (metres) each sample point sinks into anything it should stay clear of.

@@ -66,27 +66,23 @@ class Track:
         if K == 1:
             return np.repeat(self.poses[:1], len(t), axis=0)
         k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, K - 2)
-        t0, t1 = self.times[k], self.times[k + 1]
+        t0, t1 = np.take(self.times, k), np.take(self.times, k + 1)
         u = np.clip((t - t0) / np.maximum(t1 - t0, 1e-9), 0.0, 1.0)
-        kind = self.kinds[k]
-        C = self.poses.shape[1]
-        s = np.empty((len(t), C))
-        for j in range(C):
-            p = np.ones(len(t))
-            for seg, exps in self.script.items():
-                p[kind == seg] = exps[j]
-            s[:, j] = u ** p
+        kind = np.take(self.kinds, k)
+        exponents = np.ones((HOLD_SEG + 1, self.poses.shape[1]))    # per segment kind and joint
+        for seg, exps in self.script.items():
+            exponents[seg] = exps
+        s = u[:, None] ** np.take(exponents, kind, axis=0)
         f = np.where(kind[:, None] == DOWN_SEG, s * s,
                      np.where(kind[:, None] == UP_SEG, 1.0 - (1.0 - s) ** 2,
                               np.where(kind[:, None] == HOLD_SEG, 0.0, s * s * (3.0 - 2.0 * s))))
-        a, b = self.poses[k], self.poses[k + 1]
-        out = a + (b - a) * f[:, :, None]
-        bump = np.where(kind == HOLD_SEG, 0.0, 4.0 * u * (1.0 - u))
-        out += self.lift[k] * bump[:, None, None]
-        before = t < self.times[0]
-        after = t > self.times[-1]
-        out[before] = self.poses[0]
-        out[after] = self.poses[-1]
+        out = np.take(self.poses, k, axis=0)
+        out += np.take(np.diff(self.poses, axis=0), k, axis=0) * f[:, :, None]
+        if self.lift.any():
+            bump = np.where(kind == HOLD_SEG, 0.0, 4.0 * u * (1.0 - u))
+            out += np.take(self.lift, k, axis=0) * bump[:, None, None]
+        out[t < self.times[0]] = self.poses[0]
+        out[t > self.times[-1]] = self.poses[-1]
         return out
 
 
@@ -115,6 +111,12 @@ def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: fl
 
     if not events:
         return Track(np.array([0.0]), idle[None].copy(), np.array([HOLD_SEG]), zero[None], script, ("",))
+    # every stroke's key poses before and after contact, (N, C, 3) each
+    down = np.array([e.down for e in events])
+    diff = np.array([e.diff for e in events])
+    vel = np.array([e.velocity for e in events])
+    befores = down + vel[:, None, None] * diff
+    afters = down + (vel * np.array([e.el for e in events]))[:, None, None] * diff
     first = events[0]
     t_start = first.time_s - delta
     key(min(0.0, t_start - 0.5), idle, HOLD_SEG if t_start - 0.5 > 0.0 else TRAVEL_SEG)
@@ -124,16 +126,15 @@ def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: fl
         nxt = events[i + 1] if i + 1 < len(events) else None
         current[:] = [e.type, e.diff]
         if i == 0:
-            key(e.time_s - delta, e.down + e.velocity * e.diff, DOWN_SEG, owner=e)
+            key(e.time_s - delta, befores[0], DOWN_SEG, owner=e)
         key(e.time_s, e.down, UP_SEG)
         if nxt is None:
-            key(e.time_s + delta, e.down + e.velocity * e.el * e.diff, TRAVEL_SEG)
+            key(e.time_s + delta, afters[i], TRAVEL_SEG)
             current[:] = ["", e.diff]   # back to idle: a move away from the piece
             key(e.time_s + delta + 0.6, idle, HOLD_SEG)
             break
         gap = nxt.time_s - e.time_s
-        after = e.down + e.velocity * e.el * e.diff
-        before = nxt.down + nxt.velocity * nxt.diff
+        after, before = afters[i], befores[i + 1]
         if gap < 2.0 * delta:
             if nxt.type == e.type:
                 height = min(1.0, gap / (2.0 * delta)) * max(e.velocity * e.el, nxt.velocity)

@@ -32,3 +32,32 @@ def test_transform_points_batch():
     m = np.repeat(np.eye(4)[None], 4, axis=0)
     m[:, :3, 3] = np.arange(12).reshape(4, 3)
     np.testing.assert_allclose(transform_points(m, np.array([1.0, 1.0, 1.0])), np.arange(12).reshape(4, 3) + 1)
+
+
+def _reference_fk(parents, offsets, angles):
+    """One frame, one joint at a time: parent_world @ translate(offset) @ rotation(angles)."""
+    world = np.zeros((len(angles), len(parents), 4, 4))
+    for f in range(len(angles)):
+        for j, p in enumerate(parents):
+            local = np.eye(4)
+            local[:3, :3] = euler_matrices(angles[f, j])
+            local[:3, 3] = offsets[j]
+            world[f, j] = local if p < 0 else world[f, p] @ local
+    return world
+
+
+@pytest.mark.parametrize("dtype, atol", [(np.float64, 1e-12), (np.float32, 2e-6)])
+def test_fk_equals_the_joint_by_joint_products(dtype, atol):
+    # a branching skeleton, more frames than one block, a still root and a joint that never turns
+    parents = np.array([-1, 0, 1, 1, 3, 0, 5])
+    rng = np.random.default_rng(4)
+    offsets = rng.uniform(-0.4, 0.4, (7, 3))
+    angles = rng.uniform(-120.0, 120.0, (2500, 7, 3))
+    angles[:, 0] = angles[0, 0]
+    angles[:, 4] = (10.0, -20.0, 30.0)
+    ref = _reference_fk(parents, offsets, angles)
+    world = forward_kinematics(parents, offsets, angles, dtype=dtype)
+    assert world.shape == (2500, 7, 4, 4) and world.dtype == dtype
+    np.testing.assert_allclose(world, ref, atol=atol)
+    np.testing.assert_allclose(forward_kinematics(parents, offsets, angles, dtype=dtype, joints=[4, 2]),
+                               ref[:, [4, 2]], atol=atol)

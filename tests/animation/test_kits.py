@@ -68,6 +68,30 @@ def test_no_pose_passes_through_the_kit_or_the_body(kit_name, profile_name):
     assert not bad
 
 
+@pytest.mark.parametrize("kit_name", ["rock", "metal"])
+def test_travel_check_finds_what_the_full_penetration_finds(kit_name):
+    """The stick-travel check (bounded pairs only) flags exactly the poses the full measurement flags."""
+    from mvrender.animation.poses import Solver, kit_obstacles
+
+    kit = load_kit(kit_name)
+    lib = pose_library(kit)
+    sk = lib.skeleton
+    solver = Solver(sk, lib.base, kit_obstacles(kit, sk, lib.base))
+    rng = np.random.default_rng(2)
+    pieces = ["", "no such piece", *kit.pieces]
+    for limb in ("L", "R"):
+        chain = lib.chain_indices(limb)
+        chain_angles = rng.uniform(sk.lower[chain], sk.upper[chain], (3000, len(chain), 3))
+        angles = np.repeat(lib.base[None], len(chain_angles), axis=0)
+        angles[:, chain] = chain_angles
+        targets = rng.choice(pieces, len(chain_angles))
+        depth = solver.penetration(limb, forward_kinematics(sk.parents, sk.offsets, angles), targets).max(axis=1)
+        for limit in (0.0, 0.004, 0.03):
+            sunk = solver.sinks(limb, chain_angles, targets, limit)
+            assert 0 < sunk.sum() < len(sunk)
+            np.testing.assert_array_equal(sunk, depth > limit)
+
+
 def test_lefty_is_the_exact_mirror_of_rock():
     rock, lefty = load_kit("rock"), load_kit("rock-lefty")
     mirror = np.array([-1.0, 1.0, 1.0])
