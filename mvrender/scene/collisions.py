@@ -8,13 +8,13 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-import numpy as np
 import trimesh
 
 from mvrender.animation.kinematics import forward_kinematics
 from mvrender.animation.kit import Kit
 from mvrender.animation.poses import PoseLibrary
-from mvrender.scene.meshes import body_meshes, kit_meshes, stick_meshes
+from mvrender.scene.body_meshes import body_meshes, stick_meshes
+from mvrender.scene.kit_meshes import kit_meshes
 
 ARM_PARTS = ("hand", "forearm", "joint.wrist", "upperarm", "joint.elbow")
 LEG_PARTS = ("shoe", "shin", "joint.ankle", "joint.knee")
@@ -97,7 +97,7 @@ class PoseChecker:
             for name in (f"stick.{side}", f"body.hand.{side}", f"body.forearm.{side}"):
                 hit, names = body_mgr.in_collision_single(posed[name], return_names=True)
                 for n in sorted(names):
-                    if name.startswith("body.forearm") and n in (f"body.chest", "body.abdomen"):
+                    if name.startswith("body.forearm") and n in ("body.chest", "body.abdomen"):
                         continue  # a forearm resting against the torso is contact, not a pass-through
                     found.append((name, n))
         return sorted(set(found))

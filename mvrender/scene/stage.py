@@ -81,7 +81,7 @@ def load_stage(name_or_path: str | Path) -> Stage:
 
 def stage_meshes(stage: Stage):
     """Floor, rug and backdrop as static MeshParts (world frame)."""
-    from mvrender.scene.meshes import MeshPart
+    from mvrender.scene.shapes import MeshPart
 
     parts = []
     fx, fz = stage.floor.size

@@ -1,4 +1,4 @@
-"""mvrender.scene.meshes / materials: procedural kit, mannequin and stick geometry."""
+"""mvrender.scene.kit_meshes / body_meshes / shapes / materials: procedural kit, mannequin and stick geometry."""
 
 from __future__ import annotations
 
@@ -15,8 +15,9 @@ from mvrender.animation.kit import BEATER_LENGTH, BEATER_RADIUS, CYMBAL_THICKNES
 from mvrender.animation.skeleton import Proportions, build_skeleton
 from mvrender.errors import KitError
 from mvrender.scene.materials import MATERIALS, material
-from mvrender.scene.meshes import (MeshPart, body_meshes, kit_meshes, lathe, mesh_arrays, stick_meshes,
-                                   triangle_count)
+from mvrender.scene.body_meshes import body_meshes, stick_meshes
+from mvrender.scene.kit_meshes import kit_meshes
+from mvrender.scene.shapes import MeshPart, lathe, mesh_arrays, triangle_count
 
 KIT_MATERIALS = ("lacquer.red", "lacquer.black", "lacquer.blue", "wrap.sparkle", "chrome.shell", "bronze",
                  "chrome", "head.coated", "head.clear", "wood.stick", "mannequin", "mannequin.joint", "shoe",

@@ -1,4 +1,4 @@
-"""Procedural geometry (trimesh) for the drum kit, the mannequin drummer and the sticks.
+"""Procedural geometry (trimesh) for the drum kit (the drummer and the sticks: body_meshes.py).
 
 Every mesh comes as a :class:`MeshPart` whose vertices are in the frame named by ``attach``:
 
@@ -13,8 +13,7 @@ Part names: ``<drum>.shell|head.batter|head.reso|hoops|hardware|badge`` (+ ``sna
 ``hihat.top|clutch|clutch.felt`` (moving), ``hihat.bottom|felt.bottom``, ``<piece>.stand`` +
 ``<piece>.stand.feet`` for everything standing on the floor (``throne`` too, plus ``throne.seat|base``),
 ``pedal.<pedal>.frame|axle`` (static), ``pedal.<pedal>.footboard|grip`` and
-``pedal.<pedal>.beater|beater.head`` (moving), ``body.<segment>[.L|.R]``, ``body.joint.<joint>``,
-``stick.L|R``. The footboard's top surface is at hinge-local y = 0.029 (the ball of the foot rests
+``pedal.<pedal>.beater|beater.head`` (moving). The footboard's top surface is at hinge-local y = 0.029 (the ball of the foot rests
 0.03 above the hinge plane, as the pose solver expects).
 
 Conventions follow :mod:`mvrender.animation.kit`: a drum's batter head lies exactly in the piece
@@ -26,7 +25,6 @@ meshes). All meshes are closed solids (or unions of closed solids) with outward 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,230 +32,11 @@ import trimesh
 
 from mvrender.animation.kit import (BEATER_LENGTH, BEATER_RADIUS, CYMBAL_THICKNESS,
                                     FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, ZONE_RADIUS, Kit, Piece, cymbal_top)
-from mvrender.animation.skeleton import Proportions, Skeleton
 from mvrender.errors import KitError, SceneError
 from mvrender.scene.materials import MATERIALS
-
-__all__ = ["MeshPart", "kit_meshes", "body_meshes", "stick_meshes", "triangle_count", "mesh_arrays",
-           "lathe"]
-
-
-@dataclass(frozen=True)
-class MeshPart:
-    name: str               # unique, e.g. "snare.shell", "body.forearm.L"
-    mesh: trimesh.Trimesh   # vertices in the frame given by ``attach`` (world when attach is None)
-    material: str           # key of materials.MATERIALS
-    attach: str | None      # None | "part:<name>" | "joint:<joint name>"
-
-
-def triangle_count(parts: list[MeshPart]) -> int:
-    return int(sum(len(p.mesh.faces) for p in parts))
-
-
-# ================================================================================================
-# primitives
-# ================================================================================================
-_EPS = 1e-9
-_Y = np.array([0.0, 1.0, 0.0])
-
-
-def _n(base: float, detail: float, lo: int = 6, mult: int = 1) -> int:
-    """Tessellation count ``base·detail``, at least ``lo``, rounded up to a multiple of ``mult``."""
-    n = max(lo, int(round(base * detail)))
-    return int(math.ceil(n / mult) * mult)
-
-
-def lathe(profile, sections: int) -> trimesh.Trimesh:
-    """Revolve a closed (r, y) profile loop about +Y into a closed solid with outward normals.
-
-    Points with r = 0 become single pole vertices (no degenerate faces); consecutive points on the
-    axis are not joined. Angle θ_k = 2πk/sections, x = r cos θ, z = r sin θ (θ = 90° is local +Z).
-    """
-    p = np.asarray(profile, dtype=np.float64).reshape(-1, 2)
-    keep = [0]
-    for i in range(1, len(p)):
-        if np.linalg.norm(p[i] - p[keep[-1]]) > 1e-10:
-            keep.append(i)
-    if len(keep) > 1 and np.linalg.norm(p[keep[-1]] - p[keep[0]]) < 1e-10:
-        keep.pop()
-    p = p[keep]
-    p[:, 0] = np.where(p[:, 0] < _EPS, 0.0, p[:, 0])
-    n = int(sections)
-    th = 2.0 * np.pi * np.arange(n) / n
-    c, s = np.cos(th), np.sin(th)
-    verts, rings = [], []
-    count = 0
-    for r, y in p:
-        if r == 0.0:
-            verts.append(np.array([[0.0, y, 0.0]]))
-            rings.append(np.full(n, count))
-            count += 1
-        else:
-            verts.append(np.stack([r * c, np.full(n, y), r * s], axis=1))
-            rings.append(np.arange(count, count + n))
-            count += n
-    faces = []
-    P = len(p)
-    for i in range(P):
-        j = (i + 1) % P
-        pa, pb = p[i, 0] == 0.0, p[j, 0] == 0.0
-        if pa and pb:
-            continue
-        a, b = rings[i], rings[j]
-        a1, b1 = np.roll(a, -1), np.roll(b, -1)
-        if not pb:
-            faces.append(np.stack([a, b, b1], axis=1))
-        if not pa:
-            faces.append(np.stack([a, b1, a1], axis=1))
-    mesh = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
-    if mesh.volume < 0:
-        mesh.invert()
-    return mesh
-
-
-def _basis_y(d: np.ndarray) -> np.ndarray:
-    """A rotation (3, 3) taking +Y to the unit vector ``d``."""
-    d = np.asarray(d, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    if d[1] > 1.0 - 1e-12:
-        return np.eye(3)
-    if d[1] < -1.0 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    return trimesh.geometry.align_vectors(_Y, d)[:3, :3]
-
-
-def _m4(rot: np.ndarray | None = None, t=None) -> np.ndarray:
-    m = np.eye(4)
-    if rot is not None:
-        m[:3, :3] = rot
-    if t is not None:
-        m[:3, 3] = t
-    return m
-
-
-def _tf(mesh: trimesh.Trimesh, m: np.ndarray) -> trimesh.Trimesh:
-    out = mesh.copy()
-    out.apply_transform(m)
-    return out
-
-
-def _along(mesh: trimesh.Trimesh, a, b=None, direction=None) -> trimesh.Trimesh:
-    """Move a mesh built along +Y from the origin so it starts at ``a`` pointing to ``b``."""
-    d = (np.asarray(b, float) - np.asarray(a, float)) if direction is None else np.asarray(direction, float)
-    return _tf(mesh, _m4(_basis_y(d), a))
-
-
-def _cyl_profile(r: float, y0: float, y1: float) -> list:
-    return [(0.0, y0), (r, y0), (r, y1), (0.0, y1)]
-
-
-def rod(a, b, r: float, n: int) -> trimesh.Trimesh:
-    """Solid cylinder from point a to point b."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    L = float(np.linalg.norm(b - a))
-    return _along(lathe(_cyl_profile(r, 0.0, L), n), a, b)
-
-
-def tube(a, b, r_in: float, r_out: float, n: int) -> trimesh.Trimesh:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    L = float(np.linalg.norm(b - a))
-    return _along(lathe([(r_in, 0.0), (r_out, 0.0), (r_out, L), (r_in, L)], n), a, b)
-
-
-def ellipsoid(centre, semi, n: int, rot: np.ndarray | None = None) -> trimesh.Trimesh:
-    """Ellipsoid with semi-axes (sx, sy, sz) in the frame ``rot`` (columns = axes)."""
-    m = max(3, n // 2)
-    a = np.linspace(-0.5 * np.pi, 0.5 * np.pi, m + 1)
-    mesh = lathe(np.stack([np.cos(a), np.sin(a)], axis=1), n)
-    v = mesh.vertices * np.asarray(semi, float)
-    if rot is not None:
-        v = v @ np.asarray(rot, float).T
-    mesh.vertices = v + np.asarray(centre, float)
-    return mesh
-
-
-def sphere(centre, r: float, n: int) -> trimesh.Trimesh:
-    return ellipsoid(centre, (r, r, r), n)
-
-
-def capsule(a, b, r0: float, r1: float, n: int, m: int = 4, bulge: float = 0.0,
-            body: int = 6) -> trimesh.Trimesh:
-    """A tapered capsule from a (radius r0) to b (radius r1), optionally bulging in the middle."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    L = float(np.linalg.norm(b - a))
-    prof = []
-    for t in np.linspace(-0.5 * np.pi, 0.0, m + 1)[:-1]:
-        prof.append((r0 * math.cos(t), r0 * math.sin(t)))
-    for u in np.linspace(0.0, 1.0, body + 1):
-        prof.append((r0 + (r1 - r0) * u + bulge * math.sin(math.pi * u), L * u))
-    for t in np.linspace(0.0, 0.5 * np.pi, m + 1)[1:]:
-        prof.append((r1 * math.cos(t), L + r1 * math.sin(t)))
-    return _along(lathe(prof, n), a, b)
-
-
-def box(extents, centre=(0, 0, 0), rot: np.ndarray | None = None) -> trimesh.Trimesh:
-    return trimesh.creation.box(extents=np.asarray(extents, float), transform=_m4(rot, centre))
-
-
-def torus(R: float, r: float, n: int, m: int, y: float = 0.0) -> trimesh.Trimesh:
-    t = np.linspace(0.0, 2 * np.pi, m, endpoint=False)
-    return lathe(np.stack([R + r * np.cos(t), y + r * np.sin(t)], axis=1), n)
-
-
-def _frame(x_axis, y_axis) -> np.ndarray:
-    """Rotation with columns (x, y, z) from a y axis and an approximate x axis."""
-    y = np.asarray(y_axis, float)
-    y = y / np.linalg.norm(y)
-    x = np.asarray(x_axis, float)
-    x = x - np.dot(x, y) * y
-    x = x / np.linalg.norm(x)
-    return np.stack([x, y, np.cross(x, y)], axis=1)
-
-
-def _hpoint(m: np.ndarray, p) -> np.ndarray:
-    return m[:3, :3] @ np.asarray(p, float) + m[:3, 3]
-
-
-def _radial(theta: float) -> np.ndarray:
-    return np.array([math.cos(theta), 0.0, math.sin(theta)])
-
-
-def _rot_y_to(theta: float) -> np.ndarray:
-    """Rotation about +Y taking +X to (cos θ, 0, sin θ) (and +Z to the tangent (-sin θ, 0, cos θ))."""
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
-
-
-class _Parts:
-    """Collects meshes by part name, then concatenates them into MeshParts."""
-
-    def __init__(self) -> None:
-        self._d: dict[str, tuple[str, str | None, list[trimesh.Trimesh]]] = {}
-
-    def add(self, name: str, material: str, attach: str | None, *meshes: trimesh.Trimesh) -> None:
-        if material not in MATERIALS:
-            raise SceneError(f"unknown material {material!r} for {name}")
-        if name in self._d:
-            mat, att, lst = self._d[name]
-            if (mat, att) != (material, attach):
-                raise ValueError(f"part {name!r} added with two materials/attachments")
-            lst.extend(meshes)
-        else:
-            self._d[name] = (material, attach, list(meshes))
-
-    def parts(self) -> list[MeshPart]:
-        out = []
-        for name, (mat, att, lst) in self._d.items():
-            if not lst:
-                continue
-            mesh = lst[0] if len(lst) == 1 else trimesh.util.concatenate(lst)
-            mesh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-            area = mesh.area_faces
-            if np.any(area < 1e-14):
-                mesh.update_faces(area >= 1e-14)
-                mesh.remove_unreferenced_vertices()
-            out.append(MeshPart(name, mesh, mat, att))
-        return out
+from mvrender.scene.shapes import (MeshPart, PartCollector, apply_point, box, capsule, clip_floor,
+                                   cylinder_profile, ellipsoid, frame_from_axes, lathe, matrix4, radial, rod,
+                                   rot_y_to, sphere, tess, transformed, tube)
 
 
 # ================================================================================================
@@ -291,18 +70,18 @@ def _lug_count(pc: Piece) -> int:
     return 6 if pc.diameter < 0.33 else (8 if pc.diameter < 0.5 else 10)
 
 
-def _drum(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, head_mat: str = "head.coated") -> None:
+def _drum(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, head_mat: str = "head.coated") -> None:
     T = kit.piece_world(name)
     R = 0.5 * pc.diameter
     depth = pc.depth if pc.depth > 0.04 else max(0.08, 0.6 * R)
     kick = pc.kind == "kick"
-    n = _n(80, detail, 24, 4)
-    nh = _n(8, detail, 4)
+    n = tess(80, detail, 24, 4)
+    nh = tess(8, detail, 4)
     shell_mat = pc.material
     hw = "chrome"
 
     def put(part, mat, *meshes):
-        acc.add(f"{name}.{part}", mat, None, *[_tf(m, T) for m in meshes])
+        acc.add(f"{name}.{part}", mat, None, *[transformed(m, T) for m in meshes])
 
     # shell (open tube with wall thickness), heads, hoops
     wall = 0.008 if kick else 0.007
@@ -329,20 +108,20 @@ def _drum(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, head_mat: 
         lug_c = [(-0.06, 0.024), (-depth + 0.06, 0.024)]
     else:
         lug_c = [(-0.5 * depth, min(0.034, 0.16 * depth))]
-    ne = _n(12, detail, 6, 2)
+    ne = tess(12, detail, 6, 2)
     for k in range(nl):
         # (the kick's local +Z points at the floor: keep a gap between two lugs there)
         th = 2 * np.pi * (k + (0.0 if kick else 0.5)) / nl
-        rot = _rot_y_to(th)
+        rot = rot_y_to(th)
         for yc, half in lug_c:
-            lugs.append(ellipsoid(_radial(th) * lug_r + [0, yc, 0], (lug_w, half, 0.0105), ne, rot))
+            lugs.append(ellipsoid(radial(th) * lug_r + [0, yc, 0], (lug_w, half, 0.0105), ne, rot))
         top_lug = lug_c[0][0] + lug_c[0][1] * 0.6
         bot_lug = lug_c[-1][0] - lug_c[-1][1] * 0.6
-        p = _radial(th) * rod_r
+        p = radial(th) * rod_r
         for y_f, y_l, sgn in ((-flange, top_lug, 1.0), (-depth + flange, bot_lug, -1.0)):
             rods.append(rod(p + [0, y_f, 0], p + [0, y_l, 0], 0.0024, nh))
             if kick:   # claw over the hoop + T-rod handle
-                cl = _radial(th) * (R + 0.02)
+                cl = radial(th) * (R + 0.02)
                 tg = np.array([-math.sin(th), 0.0, math.cos(th)])
                 yk = y_f + sgn * 0.034
                 rods.append(box((0.012, 0.034, 0.016), cl + [0, y_f + sgn * 0.016, 0], rot))
@@ -352,19 +131,19 @@ def _drum(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, head_mat: 
                 rods.append(rod(p + [0, y_f, 0], p + [0, y_f + sgn * 0.008, 0], 0.0048, 6))
     put("hardware", hw, *lugs, *rods)
     # a badge facing the audience (away from the drummer: local -Z)
-    put("badge", "chrome", ellipsoid(_radial(-0.5 * np.pi) * (R - 0.0005) + [0, -0.45 * depth, 0],
-                                     (0.0018, 0.014, 0.011), ne, _rot_y_to(-0.5 * np.pi)))
+    put("badge", "chrome", ellipsoid(radial(-0.5 * np.pi) * (R - 0.0005) + [0, -0.45 * depth, 0],
+                                     (0.0018, 0.014, 0.011), ne, rot_y_to(-0.5 * np.pi)))
 
     if pc.kind == "snare":
         _snare_side(acc, name, T, R, depth, detail)
 
 
-def _snare_side(acc: _Parts, name: str, T: np.ndarray, R: float, depth: float, detail: float) -> None:
+def _snare_side(acc: PartCollector, name: str, T: np.ndarray, R: float, depth: float, detail: float) -> None:
     """Snare wires under the resonant head, end plates, strainer and butt plate."""
     y = -depth - 0.0008 - 0.0012
     half = 0.72 * R
     wires = []
-    nw = _n(16, detail, 8)
+    nw = tess(16, detail, 8)
     for z in np.linspace(-0.034, 0.034, nw):
         wires.append(rod([-half, y, z], [half, y, z], 0.0007, 5))
     plates = [box((0.016, 0.002, 0.076), [sx * (half + 0.006), y, 0.0]) for sx in (-1, 1)]
@@ -376,8 +155,8 @@ def _snare_side(acc: _Parts, name: str, T: np.ndarray, R: float, depth: float, d
                 box((0.010, 0.06, 0.008), [R + 0.012, -depth + 0.012, 0.0]),
                 box((0.010, 0.036, 0.024), [-(R + 0.008), -0.5 * depth, 0.0]),
                 box((0.010, 0.06, 0.008), [-(R + 0.010), -depth + 0.012, 0.0])]
-    acc.add(f"{name}.wires", "chrome", None, *[_tf(m, T) for m in wires + plates + strainer])
-    acc.add(f"{name}.straps", "rubber", None, *[_tf(m, T) for m in straps])
+    acc.add(f"{name}.wires", "chrome", None, *[transformed(m, T) for m in wires + plates + strainer])
+    acc.add(f"{name}.straps", "rubber", None, *[transformed(m, T) for m in straps])
 
 
 # ================================================================================================
@@ -432,16 +211,16 @@ class _Floor:
         return (best_a, best) if score else best_a
 
 
-def _tripod(acc: _Parts, name: str, x: float, z: float, collar_y: float, radius: float, angle: float,
+def _tripod(acc: PartCollector, name: str, x: float, z: float, collar_y: float, radius: float, angle: float,
             tube_r: float, detail: float, floor: _Floor, leg_r: float = 0.0085, double: bool = False) -> None:
     """Three braced legs from a collar on a vertical tube at (x, z) to rubber feet on the floor."""
-    nr = _n(10, detail, 6)
+    nr = tess(10, detail, 6)
     chrome, rubber = [], []
     low_y = max(0.06, 0.32 * collar_y)
     for y in (collar_y, low_y):
-        chrome.append(tube([x, y - 0.018, z], [x, y + 0.018, z], tube_r - 0.001, tube_r + 0.007, _n(20, detail, 10)))
+        chrome.append(tube([x, y - 0.018, z], [x, y + 0.018, z], tube_r - 0.001, tube_r + 0.007, tess(20, detail, 10)))
     centre = np.array([x, 0.0, z])
-    chrome.append(rod([x, low_y - 0.02, z], [x, collar_y + 0.02, z], tube_r, _n(18, detail, 8)))
+    chrome.append(rod([x, low_y - 0.02, z], [x, collar_y + 0.02, z], tube_r, tess(18, detail, 8)))
     for k in range(3):
         th = angle + 2 * np.pi * k / 3
         d = np.array([math.cos(th), 0.0, math.sin(th)])
@@ -457,28 +236,17 @@ def _tripod(acc: _Parts, name: str, x: float, z: float, collar_y: float, radius:
         chrome.append(sphere(top, leg_r + 0.004, nr))
         mid = top + 0.5 * (foot_top - top)
         chrome.append(rod(centre + [0, low_y, 0] + d * (tube_r + 0.006), mid, 0.0055, nr))
-        rubber.append(ellipsoid(foot + [0, 0.016, 0], (0.016, 0.016, 0.016), _n(12, detail, 6)))
-        rubber[-1] = _clip_floor(rubber[-1])
+        rubber.append(ellipsoid(foot + [0, 0.016, 0], (0.016, 0.016, 0.016), tess(12, detail, 6)))
+        rubber[-1] = clip_floor(rubber[-1])
         floor.add(foot[[0, 2]], 0.03)
     floor.add([x, z], tube_r + 0.03)
     acc.add(f"{name}.stand", "chrome", None, *chrome)
     acc.add(f"{name}.stand.feet", "rubber", None, *rubber)
 
 
-def _clip_floor(mesh: trimesh.Trimesh, y0: float = 0.0) -> trimesh.Trimesh:
-    """Flatten the part of a closed mesh below y0 onto the floor plane (a flat rubber sole)."""
-    v = mesh.vertices.copy()
-    v[:, 1] = np.maximum(v[:, 1], y0)
-    out = trimesh.Trimesh(v, mesh.faces, process=False)
-    keep = out.area_faces > 1e-14
-    if not keep.all():
-        out.update_faces(keep)
-    return out
-
-
-def _column(acc: _Parts, name: str, x: float, z: float, y0: float, y1: float, radii, detail: float) -> None:
+def _column(acc: PartCollector, name: str, x: float, z: float, y0: float, y1: float, radii, detail: float) -> None:
     """Telescoping vertical tubes from y0 to y1 with clamps (wing bolts) at the joins."""
-    n = _n(18, detail, 8)
+    n = tess(18, detail, 8)
     k = len(radii)
     span = y1 - y0
     cuts = [y0 + span * f for f in np.linspace(0.0, 1.0, k + 1)]
@@ -494,16 +262,16 @@ def _column(acc: _Parts, name: str, x: float, z: float, y0: float, y1: float, ra
     acc.add(f"{name}.stand", "chrome", None, *chrome)
 
 
-def _cymbal_felt_stack(acc: _Parts, name: str, T: np.ndarray, D: float, detail: float, part: str | None,
+def _cymbal_felt_stack(acc: PartCollector, name: str, T: np.ndarray, D: float, detail: float, part: str | None,
                        floor: _Floor, stand: bool) -> None:
     """The static stand under a cymbal: cup, bottom felt, tilter rod, tilter, telescoping tubes, tripod."""
     if not stand:
         return
-    n = _n(20, detail, 10)
+    n = tess(20, detail, 10)
     fr = 0.016
     y_u = float(cymbal_top(D, fr)) - CYMBAL_THICKNESS - 0.0004
-    felt = lathe(_cyl_profile(fr, y_u - 0.010, y_u), n)
-    acc.add(f"{name}.felt.bottom", "felt", None, _tf(felt, T))
+    felt = lathe(cylinder_profile(fr, y_u - 0.010, y_u), n)
+    acc.add(f"{name}.felt.bottom", "felt", None, transformed(felt, T))
     y_cup = y_u - 0.010
     cup = lathe([(0.0, y_cup - 0.007), (0.007, y_cup - 0.007), (0.022, y_cup), (0.022, y_cup + 0.0015),
                  (0.0, y_cup + 0.0015)], n)
@@ -511,8 +279,8 @@ def _cymbal_felt_stack(acc: _Parts, name: str, T: np.ndarray, D: float, detail: 
     chrome = [cup, rod([0, y_t, 0], [0, y_u + 0.004, 0], 0.0042, 8),
               rod([-0.018, y_t, 0], [0.018, y_t, 0], 0.012, n),            # tilter hinge (axis local X)
               ellipsoid([0.026, y_t, 0], (0.006, 0.016, 0.013), 8)]        # tilter wing screw
-    acc.add(f"{name}.stand", "chrome", None, *[_tf(m, T) for m in chrome])
-    tilter = _hpoint(T, [0.0, y_t, 0.0])
+    acc.add(f"{name}.stand", "chrome", None, *[transformed(m, T) for m in chrome])
+    tilter = apply_point(T, [0.0, y_t, 0.0])
     x, z = tilter[0], tilter[2]
     top = tilter[1] - 0.006
     collar = min(0.34, 0.38 * top)
@@ -522,14 +290,14 @@ def _cymbal_felt_stack(acc: _Parts, name: str, T: np.ndarray, D: float, detail: 
     _tripod(acc, name, x, z, collar, radius, angle, 0.0125, detail, floor)
 
 
-def _cymbal(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
+def _cymbal(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
     """A cymbal (moving part) on its stand (static)."""
     D = pc.diameter
     part = f"part:cymbal.{name}"
     acc.add(f"{name}.cymbal", pc.material, part, _cymbal_mesh(D, detail))
     acc.add(f"{name}.nut", "chrome", part, *_cymbal_top_hardware(D, detail))
     y0, y1 = float(cymbal_top(D, 0.014)) - 0.0008, float(cymbal_top(D, 0.0)) + 0.009
-    acc.add(f"{name}.felt.top", "felt", part, lathe(_cyl_profile(0.014, y0, y1), _n(20, detail, 10)))
+    acc.add(f"{name}.felt.top", "felt", part, lathe(cylinder_profile(0.014, y0, y1), tess(20, detail, 10)))
     _cymbal_felt_stack(acc, name, kit.piece_world(name), D, detail, part, floor, pc.stand)
 
 
@@ -542,8 +310,8 @@ def _cymbal_mesh(D: float, detail: float, hole: float = 0.0065, mirror_about: fl
     """
     R = 0.5 * D
     rb = 0.2 * R
-    n = _n(80, detail, 24, 4)
-    nb = _n(9, detail, 5)
+    n = tess(80, detail, 24, 4)
+    nb = tess(9, detail, 5)
     bell = list(hole + (rb - hole) * (1 - np.cos(np.linspace(0.0, 0.5 * np.pi, nb + 1))))
     bow = list(np.linspace(rb, R, 3)[1:])
     zones = [R * f for f in ZONE_RADIUS.values() if f * R > hole + 1e-4]
@@ -562,7 +330,7 @@ def _cymbal_mesh(D: float, detail: float, hole: float = 0.0065, mirror_about: fl
 
 def _cymbal_top_hardware(D: float, detail: float) -> list:
     y_top = float(cymbal_top(D, 0.0))
-    n = _n(16, detail, 8)
+    n = tess(16, detail, 8)
     y0 = y_top + 0.009
     return [rod([0, y_top - CYMBAL_THICKNESS - 0.002, 0], [0, y0 + 0.012, 0], 0.0045, 8),
             lathe([(0.0, y0), (0.0085, y0), (0.0085, y0 + 0.011), (0.0, y0 + 0.013)], n),
@@ -570,7 +338,7 @@ def _cymbal_top_hardware(D: float, detail: float) -> list:
             ellipsoid([-0.0135, y0 + 0.010, 0], (0.007, 0.0085, 0.0022), 10)]
 
 
-def _hihat(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
+def _hihat(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
     """Top cymbal + clutch + pull rod (moving ``hihat.top``), bottom cymbal bell-down (static), stand."""
     T = kit.piece_world(name)
     D = pc.diameter
@@ -579,35 +347,35 @@ def _hihat(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _F
     Tc = CYMBAL_THICKNESS
     acc.add(f"{name}.top", pc.material, part, _cymbal_mesh(D, detail))
     y_top = float(cymbal_top(D, 0.0))
-    n = _n(18, detail, 8)
+    n = tess(18, detail, 8)
     clutch = [rod([0, -0.14, 0], [0, y_top + 0.075, 0], 0.0032, 8),                  # pull rod
-              lathe(_cyl_profile(0.011, y_top + 0.012, y_top + 0.05), n),             # clutch body
-              lathe(_cyl_profile(0.0095, y_top + 0.058, y_top + 0.066), 6),           # lock nut
+              lathe(cylinder_profile(0.011, y_top + 0.012, y_top + 0.05), n),             # clutch body
+              lathe(cylinder_profile(0.0095, y_top + 0.058, y_top + 0.066), 6),           # lock nut
               rod([0.011, y_top + 0.032, 0], [0.024, y_top + 0.032, 0], 0.003, 6),    # thumb screw
               ellipsoid([0.028, y_top + 0.032, 0], (0.004, 0.009, 0.008), 8),
-              lathe(_cyl_profile(0.0095, y_top - Tc - 0.017, y_top - Tc - 0.0085), 6)]  # lower nut
+              lathe(cylinder_profile(0.0095, y_top - Tc - 0.017, y_top - Tc - 0.0085), 6)]  # lower nut
     acc.add(f"{name}.clutch", "chrome", part, *clutch)
     acc.add(f"{name}.clutch.felt", "felt", part,
-            lathe(_cyl_profile(0.014, float(cymbal_top(D, 0.014)) - 0.0006, y_top + 0.012), n),
-            lathe(_cyl_profile(0.014, y_top - Tc - 0.0085, float(cymbal_top(D, 0.0)) - Tc - 0.0004), n))
+            lathe(cylinder_profile(0.014, float(cymbal_top(D, 0.014)) - 0.0006, y_top + 0.012), n),
+            lathe(cylinder_profile(0.014, y_top - Tc - 0.0085, float(cymbal_top(D, 0.0)) - Tc - 0.0004), n))
     # bottom cymbal: the top's underside mirrored about its edge plane, so the two touch at the rim
     y_edge = float(cymbal_top(D, R)) - Tc
     gap = 0.0003
     acc.add(f"{name}.bottom", pc.material, None,
-            _tf(_cymbal_mesh(D, detail, hole=0.0065, mirror_about=y_edge, gap=gap), T))
+            transformed(_cymbal_mesh(D, detail, hole=0.0065, mirror_about=y_edge, gap=gap), T))
     # lowest point of the bottom cymbal (its bell, pointing down)
     y_seat = 2.0 * y_edge - float(cymbal_top(D, 0.0065)) - gap
     if not pc.stand:
         return
     seat = [lathe([(0.0, y_seat - 0.018), (0.02, y_seat - 0.018), (0.026, y_seat - 0.008),
                    (0.026, y_seat - 0.006), (0.0, y_seat - 0.006)], n),
-            lathe(_cyl_profile(0.011, y_seat - 0.05, y_seat - 0.017), n),
+            lathe(cylinder_profile(0.011, y_seat - 0.05, y_seat - 0.017), n),
             rod([0.011, y_seat - 0.034, 0], [0.03, y_seat - 0.034, 0], 0.004, 6)]
-    acc.add(f"{name}.stand", "chrome", None, *[_tf(m, T) for m in seat])
+    acc.add(f"{name}.stand", "chrome", None, *[transformed(m, T) for m in seat])
     felt = lathe([(0.0045, y_seat - 0.0065), (0.018, y_seat - 0.0065), (0.018, y_seat - 0.0003),
                   (0.0045, y_seat - 0.0003)], n)
-    acc.add(f"{name}.felt.bottom", "felt", None, _tf(felt, T))
-    top_pt = _hpoint(T, [0.0, y_seat - 0.05, 0.0])
+    acc.add(f"{name}.felt.bottom", "felt", None, transformed(felt, T))
+    top_pt = apply_point(T, [0.0, y_seat - 0.05, 0.0])
     x, z = top_pt[0], top_pt[2]
     collar = 0.30
     _column(acc, name, x, z, 0.02, top_pt[1] + 0.002, (0.0135, 0.0112), detail)
@@ -643,33 +411,33 @@ def _basket_angle(kit: Kit, name: str, T: np.ndarray, R: float, depth: float) ->
         score = np.inf
         for t in angles:
             for rr, yy in ((0.5 * R, -depth - 0.04), (R + 0.0125, -depth - 0.03), (R + 0.0125, -depth)):
-                score = min(score, _drum_clearance(kit, _hpoint(T, _radial(t) * rr + [0, yy, 0]), name))
+                score = min(score, _drum_clearance(kit, apply_point(T, radial(t) * rr + [0, yy, 0]), name))
         if score > best + 1e-9:
             best, best_a = score, a
     return best_a
 
 
-def _basket_stand(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
+def _basket_stand(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
     """Snare (or tom) stand: tripod, telescoping column, tilter, three-arm basket under the bottom hoop."""
     T = kit.piece_world(name)
     R = 0.5 * pc.diameter
     depth = pc.depth if pc.depth > 0.04 else max(0.08, 0.6 * R)
-    n = _n(16, detail, 8)
+    n = tess(16, detail, 8)
     hub_y = -depth - 0.05
-    local = [lathe(_cyl_profile(0.022, hub_y - 0.008, hub_y + 0.008), n)]
+    local = [lathe(cylinder_profile(0.022, hub_y - 0.008, hub_y + 0.008), n)]
     rubber = []
     base = _basket_angle(kit, name, T, R, depth)
     for k in range(3):
         th = base + 2 * np.pi * k / 3
-        d = _radial(th)
+        d = radial(th)
         a = d * 0.02 + [0, hub_y, 0]
         b = d * (R + 0.0125) + [0, -depth - 0.03, 0]
         c = d * (R + 0.0125) + [0, -depth + 0.004, 0]
         local += [rod(a, b, 0.0055, 8), sphere(b, 0.0065, 8), rod(b, c, 0.0055, 8)]
         rubber.append(capsule(c - [0, 0.018, 0], c + [0, 0.004, 0], 0.0075, 0.0075, 8, 2, body=2))
-    acc.add(f"{name}.stand", "chrome", None, *[_tf(m, T) for m in local])
-    acc.add(f"{name}.stand.feet", "rubber", None, *[_tf(m, T) for m in rubber])
-    hub = _hpoint(T, [0.0, hub_y - 0.012, 0.0])
+    acc.add(f"{name}.stand", "chrome", None, *[transformed(m, T) for m in local])
+    acc.add(f"{name}.stand.feet", "rubber", None, *[transformed(m, T) for m in rubber])
+    hub = apply_point(T, [0.0, hub_y - 0.012, 0.0])
     acc.add(f"{name}.stand", "chrome", None, sphere(hub, 0.014, n))
     x, z = hub[0], hub[2]
     collar = min(0.24, 0.5 * hub[1])
@@ -678,51 +446,51 @@ def _basket_stand(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, fl
     _tripod(acc, name, x, z, collar, radius, angle, 0.0125, detail, floor)
 
 
-def _floortom_legs(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
+def _floortom_legs(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
     T = kit.piece_world(name)
     R = 0.5 * pc.diameter
-    n = _n(12, detail, 6)
+    n = tess(12, detail, 6)
     axis0 = T[:3, 3]
-    centre_xz = _hpoint(T, [0, -0.5 * pc.depth, 0])[[0, 2]]
+    centre_xz = apply_point(T, [0, -0.5 * pc.depth, 0])[[0, 2]]
     chrome, rubber = [], []
     angle = floor.best_angle(centre_xz, R + 0.06)
     bracket_y = -0.11 if pc.depth > 0.28 else -0.22 * pc.depth
     for k in range(3):
         th = angle + 2 * np.pi * k / 3
         # bracket on the shell, 7 cm under the batter head, in the piece frame
-        b_local = _radial(th) * (R + 0.012) + [0, bracket_y, 0]
-        b = _hpoint(T, b_local)
+        b_local = radial(th) * (R + 0.012) + [0, bracket_y, 0]
+        b = apply_point(T, b_local)
         d = b - axis0
         d[1] = 0.0
         d /= np.linalg.norm(d)
-        rot = _frame(T[:3, :3] @ _radial(th), T[:3, 1])
+        rot = frame_from_axes(T[:3, :3] @ radial(th), T[:3, 1])
         chrome.append(box((0.022, 0.05, 0.03), b, rot))
         leg_top = b + d * 0.016 + [0, 0.05, 0]
         foot = b + d * 0.05
         foot[1] = 0.0
         chrome.append(rod(leg_top, foot + [0, 0.016, 0], 0.0065, n))
-        chrome.append(ellipsoid(b + d * 0.03, (0.005, 0.008, 0.012), 8, _frame(d, [0, 1, 0])))
-        rubber.append(_clip_floor(ellipsoid(foot + [0, 0.014, 0], (0.014, 0.016, 0.014), _n(12, detail, 6))))
+        chrome.append(ellipsoid(b + d * 0.03, (0.005, 0.008, 0.012), 8, frame_from_axes(d, [0, 1, 0])))
+        rubber.append(clip_floor(ellipsoid(foot + [0, 0.014, 0], (0.014, 0.016, 0.014), tess(12, detail, 6))))
         floor.add(foot[[0, 2]], 0.03)
     acc.add(f"{name}.stand", "chrome", None, *chrome)
     acc.add(f"{name}.stand.feet", "rubber", None, *rubber)
 
 
-def _kick_spurs(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
+def _kick_spurs(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
     T = kit.piece_world(name)
     R = 0.5 * pc.diameter
     c = T[:3, 3]
     z = c[2] - pc.depth + 0.11
-    n = _n(12, detail, 6)
+    n = tess(12, detail, 6)
     chrome, rubber = [], []
     for sx in (-1.0, 1.0):
         ang = math.radians(35.0)     # below the horizontal
         mount = np.array([c[0] + sx * R * math.cos(ang), c[1] - R * math.sin(ang), z])
         out = np.array([sx * math.cos(ang), -math.sin(ang), 0.0])
-        chrome.append(box((0.02, 0.05, 0.04), mount, _frame(out, [0, 0, 1])))
+        chrome.append(box((0.02, 0.05, 0.04), mount, frame_from_axes(out, [0, 0, 1])))
         foot = np.array([c[0] + sx * (R + 0.10), 0.0, z - 0.06])
         chrome.append(rod(mount + out * 0.012, foot + [0, 0.014, 0], 0.0075, n))
-        rubber.append(_clip_floor(ellipsoid(foot + [0, 0.014, 0], (0.015, 0.016, 0.015), _n(12, detail, 6))))
+        rubber.append(clip_floor(ellipsoid(foot + [0, 0.014, 0], (0.015, 0.016, 0.015), tess(12, detail, 6))))
         floor.add(foot[[0, 2]], 0.04)
     acc.add(f"{name}.stand", "chrome", None, *chrome)
     acc.add(f"{name}.stand.feet", "rubber", None, *rubber)
@@ -731,7 +499,7 @@ def _kick_spurs(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floo
         floor.add_line([x, c[2] + 0.04], [x, c[2] - pc.depth - 0.04], 0.05, 8)
 
 
-def _tom_mount(acc: _Parts, kit: Kit, kick: str, toms: list[str], detail: float) -> None:
+def _tom_mount(acc: PartCollector, kit: Kit, kick: str, toms: list[str], detail: float) -> None:
     """A tom holder on top of the kick: base block, post, one L-arm with a ball clamp per tom."""
     pk = kit.pieces[kick]
     Tk = kit.piece_world(kick)
@@ -741,7 +509,7 @@ def _tom_mount(acc: _Parts, kit: Kit, kick: str, toms: list[str], detail: float)
     px = float(np.clip(np.mean(xs), c[0] - 0.3 * Rk, c[0] + 0.3 * Rk))
     pz = c[2] - 0.5 * pk.depth
     base = np.array([px, c[1] + math.sqrt(max(Rk**2 - (px - c[0]) ** 2, 0.0)), pz])
-    n = _n(16, detail, 8)
+    n = tess(16, detail, 8)
     chrome = [box((0.05, 0.03, 0.09), base + [0, 0.006, 0])]
     brackets = []
     for t in toms:
@@ -749,7 +517,7 @@ def _tom_mount(acc: _Parts, kit: Kit, kick: str, toms: list[str], detail: float)
         T = kit.piece_world(t)
         Rt = 0.5 * pt.diameter
         depth = pt.depth if pt.depth > 0.04 else 0.6 * Rt
-        mid = _hpoint(T, [0, -0.55 * depth, 0])
+        mid = apply_point(T, [0, -0.55 * depth, 0])
         ax = T[:3, 1]
         v = np.array([px, mid[1], pz]) - mid
         v -= np.dot(v, ax) * ax
@@ -766,34 +534,34 @@ def _tom_mount(acc: _Parts, kit: Kit, kick: str, toms: list[str], detail: float)
         chrome.append(rod(ptop, j, 0.0085, n))
         chrome.append(sphere(j, 0.017, n))
         chrome.append(rod(j, b, 0.008, n))
-        chrome.append(box((0.012, 0.06, 0.034), b - d * 0.002, _frame(d, ax)))
+        chrome.append(box((0.012, 0.06, 0.034), b - d * 0.002, frame_from_axes(d, ax)))
     acc.add(f"{kick}.tommount", "chrome", None, *chrome)
 
 
 # ================================================================================================
 # pedals
 # ================================================================================================
-def _footboard(acc: _Parts, pname: str, detail: float, width: float) -> None:
+def _footboard(acc: PartCollector, pname: str, detail: float, width: float) -> None:
     """The footboard in its hinge frame: board along local -Z, top surface at local y = 0.029."""
     L = FOOTBOARD_LENGTH
     part = f"part:footboard.{pname}"
     board = [box((width, 0.012, L - 0.01), [0, 0.023, -0.5 * (L - 0.01) - 0.01]),
              box((width * 0.6, 0.012, L * 0.7), [0, 0.011, -0.55 * L]),          # stiffener
-             rod([-0.5 * width, 0, 0], [0.5 * width, 0, 0], 0.009, _n(12, detail, 6)),
+             rod([-0.5 * width, 0, 0], [0.5 * width, 0, 0], 0.009, tess(12, detail, 6)),
              box((0.5 * width, 0.02, 0.024), [0, 0.009, -0.012]),
              box((0.02, 0.018, 0.016), [0, 0.012, -L + 0.012])]                  # strap block
     acc.add(f"pedal.{pname}.footboard", "chrome", part, *board)
     acc.add(f"pedal.{pname}.grip", "rubber", part, box((width * 0.8, 0.002, L * 0.55), [0, 0.0295, -0.55 * L]))
 
 
-def _kick_pedal(acc: _Parts, kit: Kit, pname: str, detail: float, floor: _Floor) -> None:
+def _kick_pedal(acc: PartCollector, kit: Kit, pname: str, detail: float, floor: _Floor) -> None:
     pedal = kit.spec.pedals[pname]
     pc = kit.pieces[pedal.piece]
     hinge = kit.footboard_hinge(pname)
     axle = kit.beater_axle(pedal.piece)
     x = pedal.x
     z_front = pc.position[2]
-    n = _n(12, detail, 6)
+    n = tess(12, detail, 6)
     _footboard(acc, pname, detail, 0.085)
     z_heel, z_post, z_clamp = hinge[2] + 0.08, axle[2] - 0.045, z_front - 0.02
     dark = [box((0.12, 0.006, z_heel - z_post), [x, 0.003, 0.5 * (z_heel + z_post)]),
@@ -805,7 +573,7 @@ def _kick_pedal(acc: _Parts, kit: Kit, pname: str, detail: float, floor: _Floor)
         chrome.append(box((0.014, axle[1] + 0.01, 0.024), [x + sx * 0.052, 0.5 * (axle[1] + 0.01), axle[2]]))
         chrome.append(rod([x + sx * 0.045, axle[1], axle[2]], [x + sx * 0.064, axle[1], axle[2]], 0.015, n))
     chrome.append(rod([x - 0.064, axle[1], axle[2]], [x + 0.064, axle[1], axle[2]], 0.0055, n))
-    chrome.append(rod([x + 0.026, axle[1], axle[2]], [x + 0.036, axle[1], axle[2]], 0.024, _n(20, detail, 10)))
+    chrome.append(rod([x + 0.026, axle[1], axle[2]], [x + 0.036, axle[1], axle[2]], 0.024, tess(20, detail, 10)))
     acc.add(f"pedal.{pname}.frame", "metal.black", None, *dark)
     acc.add(f"pedal.{pname}.axle", "chrome", None, *chrome)
     # the beater (moving): hub on the axle, shaft along local +Y, felt head centred at (0, L, 0)
@@ -818,20 +586,20 @@ def _kick_pedal(acc: _Parts, kit: Kit, pname: str, detail: float, floor: _Floor)
     w = 0.028
     rb = BEATER_RADIUS
     head = lathe([(0.0, -w), (rb - 0.006, -w), (rb - 0.0015, -w + 0.002), (rb, -w + 0.007), (rb, w - 0.007),
-                  (rb - 0.0015, w - 0.002), (rb - 0.006, w), (0.0, w)], _n(24, detail, 12))
-    acc.add(f"pedal.{pname}.beater.head", "felt", part, _tf(head, _m4(np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1.0]]),
+                  (rb - 0.0015, w - 0.002), (rb - 0.006, w), (0.0, w)], tess(24, detail, 12))
+    acc.add(f"pedal.{pname}.beater.head", "felt", part, transformed(head, matrix4(np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1.0]]),
                                                                          [0, BEATER_LENGTH, 0])))
     floor.add_line([x, hinge[2] + 0.08], [x, z_front], 0.08, 6)
 
 
-def _hihat_pedal(acc: _Parts, kit: Kit, pname: str, detail: float, floor: _Floor) -> None:
+def _hihat_pedal(acc: PartCollector, kit: Kit, pname: str, detail: float, floor: _Floor) -> None:
     pedal = kit.spec.pedals[pname]
     pc = kit.pieces[pedal.piece]
     hinge = kit.footboard_hinge(pname)
     x = pedal.x
     toe_z = hinge[2] - FOOTBOARD_LENGTH * math.cos(math.radians(FOOTBOARD_UP_DEG))
     front = toe_z - 0.03
-    n = _n(12, detail, 6)
+    n = tess(12, detail, 6)
     _footboard(acc, pname, detail, 0.08)
     dark = [box((0.10, 0.006, hinge[2] + 0.08 - front), [x, 0.003, 0.5 * (hinge[2] + 0.08 + front)]),
             box((0.085, hinge[1] + 0.02, 0.07), [x, 0.5 * (hinge[1] + 0.02), hinge[2] + 0.045])]
@@ -842,35 +610,35 @@ def _hihat_pedal(acc: _Parts, kit: Kit, pname: str, detail: float, floor: _Floor
     chrome.append(rod([x - 0.056, top, front], [x + 0.056, top, front], 0.008, n))
     # link bar to the stand tube (if the hi-hat has a stand)
     T = kit.piece_world(pedal.piece)
-    stand_pt = _hpoint(T, [0.0, -0.1, 0.0])
+    stand_pt = apply_point(T, [0.0, -0.1, 0.0])
     sx_, sz_ = stand_pt[0], stand_pt[2]
     a = np.array([x, 0.004, front])
     b = np.array([sx_, 0.004, sz_])
     if pc.stand and np.linalg.norm(b - a) > 0.02:
         L = float(np.linalg.norm(b - a))
-        dark.append(box((0.04, 0.008, L), 0.5 * (a + b), _frame(np.cross([0, 1, 0], b - a), [0, 1, 0])))
+        dark.append(box((0.04, 0.008, L), 0.5 * (a + b), frame_from_axes(np.cross([0, 1, 0], b - a), [0, 1, 0])))
     acc.add(f"pedal.{pname}.frame", "metal.black", None, *dark)
     acc.add(f"pedal.{pname}.axle", "chrome", None, *chrome)
     floor.add_line([x, hinge[2] + 0.08], [x, front], 0.08, 6)
 
 
-def _throne(acc: _Parts, kit: Kit, detail: float, floor: _Floor) -> None:
+def _throne(acc: PartCollector, kit: Kit, detail: float, floor: _Floor) -> None:
     th = kit.spec.throne
     x, z = th.position
     H = th.height
-    n = _n(48, detail, 16, 4)
+    n = tess(48, detail, 16, 4)
     cushion = lathe([(0.0, H), (0.14, H), (0.165, H - 0.004), (0.182, H - 0.013), (0.19, H - 0.03),
                      (0.19, H - 0.055), (0.184, H - 0.072), (0.17, H - 0.082), (0.0, H - 0.082)], n)
-    acc.add("throne.seat", "cloth.seat", None, _tf(cushion, _m4(None, [x, 0, z])))
-    base = lathe(_cyl_profile(0.12, H - 0.098, H - 0.082), n)
-    acc.add("throne.base", "metal.black", None, _tf(base, _m4(None, [x, 0, z])))
+    acc.add("throne.seat", "cloth.seat", None, transformed(cushion, matrix4(None, [x, 0, z])))
+    base = lathe(cylinder_profile(0.12, H - 0.098, H - 0.082), n)
+    acc.add("throne.base", "metal.black", None, transformed(base, matrix4(None, [x, 0, z])))
     collar = 0.26
     _column(acc, "throne", x, z, collar - 0.03, H - 0.098, (0.021, 0.016), detail)
     angle, radius = floor.layout([x, z], 0.30)
     _tripod(acc, "throne", x, z, collar, radius, angle, 0.021, detail, floor, leg_r=0.008, double=True)
 
 
-def _cowbell(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
+def _cowbell(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, floor: _Floor) -> None:
     T = kit.piece_world(name)
     L = max(0.12, pc.diameter)
     w0, h0, w1, h1 = 0.55 * L * 0.5, 0.40 * L, 0.85 * L * 0.5, 0.6 * L
@@ -882,16 +650,16 @@ def _cowbell(acc: _Parts, kit: Kit, name: str, pc: Piece, detail: float, floor: 
     bell = trimesh.Trimesh(v, f, process=False)
     if bell.volume < 0:
         bell.invert()
-    acc.add(f"{name}.bell", pc.material, None, _tf(bell, T))
+    acc.add(f"{name}.bell", pc.material, None, transformed(bell, T))
     if pc.stand:
-        bottom = _hpoint(T, [0, -0.5 * h0, zb * 0.5])
+        bottom = apply_point(T, [0, -0.5 * h0, zb * 0.5])
         acc.add(f"{name}.stand", "chrome", None, rod(bottom, [bottom[0], 0.3, bottom[2]], 0.009, 12))
         _column(acc, name, bottom[0], bottom[2], 0.27, 0.31, (0.0125,), detail)
         angle, radius = floor.layout(bottom[[0, 2]], 0.22)
         _tripod(acc, name, bottom[0], bottom[2], 0.3, radius, angle, 0.0125, detail, floor)
 
 
-def _mesh_file(acc: _Parts, kit: Kit, name: str, pc: Piece) -> None:
+def _mesh_file(acc: PartCollector, kit: Kit, name: str, pc: Piece) -> None:
     path = Path(pc.mesh)
     if not path.is_absolute():
         path = kit.path.parent / path
@@ -906,7 +674,7 @@ def _mesh_file(acc: _Parts, kit: Kit, name: str, pc: Piece) -> None:
     elif pc.kind == "hihat":
         acc.add(f"{name}.mesh", pc.material, "part:hihat.top", mesh)
     else:
-        acc.add(f"{name}.mesh", pc.material, None, _tf(mesh, kit.piece_world(name)))
+        acc.add(f"{name}.mesh", pc.material, None, transformed(mesh, kit.piece_world(name)))
 
 
 # ================================================================================================
@@ -918,7 +686,7 @@ def kit_meshes(kit: Kit, detail: float = 1.0) -> list[MeshPart]:
         if pc.material not in MATERIALS:
             raise KitError(f"unknown material {pc.material!r} (known: {', '.join(sorted(MATERIALS))})",
                            path=kit.path, field=f"pieces.{name}.material")
-    acc = _Parts()
+    acc = PartCollector()
     floor = _Floor()
     # fixed footprints first: pedals and the throne, then the drums, then the stands around them
     for pname, pedal in kit.spec.pedals.items():
@@ -962,190 +730,3 @@ def kit_meshes(kit: Kit, detail: float = 1.0) -> list[MeshPart]:
     if mounted:
         _tom_mount(acc, kit, kicks[0], mounted, detail)
     return acc.parts()
-
-
-# ================================================================================================
-# the mannequin drummer
-# ================================================================================================
-def _egg(centre, semi_x, semi_z, y_low, y_high, n: int, m: int, widen: float = 0.0) -> trimesh.Trimesh:
-    """An egg: an ellipsoid-like solid from centre-y_low to centre+y_high, wider at the top by ``widen``."""
-    prof = []
-    for a in np.linspace(-0.5 * np.pi, 0.5 * np.pi, m + 1):
-        r = math.cos(a) * (1.0 + widen * math.sin(a))
-        y = (y_high if a > 0 else y_low) * math.sin(a)
-        prof.append((max(r, 0.0), y))
-    mesh = lathe(prof, n)
-    mesh.vertices = mesh.vertices * [semi_x, 1.0, semi_z] + np.asarray(centre, float)
-    return mesh
-
-
-def _shoe(sole_y: float, heel_z: float, toe_z: float, half_w: float, n: int) -> trimesh.Trimesh:
-    """A trainer: a flattened ellipsoid body with a flat sole at ``sole_y`` plus an ankle collar."""
-    zc = 0.5 * (heel_z + toe_z)
-    hz = 0.5 * (heel_z - toe_z)
-    body = ellipsoid([0, sole_y + 0.028, zc], (half_w, 0.05, hz), n)
-    v = body.vertices
-    # lower the toe box: squash the upper half towards the toe
-    t = np.clip((zc - v[:, 2]) / hz, 0.0, 1.0)          # 0 mid, 1 toe
-    above = v[:, 1] > sole_y + 0.028
-    v[above, 1] = sole_y + 0.028 + (v[above, 1] - sole_y - 0.028) * (1.0 - 0.45 * t[above])
-    w = np.clip((v[:, 2] - zc) / hz, 0.0, 1.0)         # narrower heel
-    v[:, 0] *= 1.0 - 0.18 * w
-    body.vertices = v
-    collar = ellipsoid([0, sole_y + 0.065, heel_z - 0.055], (half_w * 0.9, 0.05, 0.06), n)
-    return trimesh.util.concatenate([_clip_floor(body, sole_y), _clip_floor(collar, sole_y)])
-
-
-def body_meshes(skeleton: Skeleton, detail: float = 1.0) -> list[MeshPart]:
-    """A jointed artist's mannequin: each mesh in the local frame of the joint it follows."""
-    p = skeleton.proportions
-    s = (p.thigh + p.shin + p.pelvis_to_chest + p.chest_to_neck) / (0.45 + 0.44 + 0.28 + 0.24)
-    names = set(skeleton.names)
-    offset = {j.name: np.array(j.offset, float) for j in skeleton.joints}
-    acc = _Parts()
-    M, J = "mannequin", "mannequin.joint"
-    n = _n(24, detail, 10, 2)
-    nj = _n(18, detail, 8, 2)
-    body = _n(6, detail, 3)
-
-    def add(part, mat, joint, *meshes):
-        if joint in names:
-            acc.add(part, mat, f"joint:{joint}", *meshes)
-
-    def joint_ball(joint, r):
-        add(f"body.joint.{joint}", J, joint, sphere([0, 0, 0], r * s, nj))
-
-    def limb(part, joint, child, r0, r1, bulge=0.0):
-        if joint in names and child in names:
-            add(part, M, joint, capsule([0, 0, 0], offset[child], r0 * s, r1 * s, n, 4, bulge * s, body))
-
-    # torso
-    spine_o = offset.get("spine", np.array([0, 0.10, 0]))
-    add("body.pelvis", M, "pelvis", _egg([0, -0.012 * s, 0.008 * s], 0.160 * s, 0.112 * s,
-                                          0.082 * s, 0.095 * s, n, _n(12, detail, 6, 2), widen=0.05))
-    if "chest" in names:
-        chest_o = offset["chest"]
-        add("body.abdomen", M, "spine", _egg(0.5 * chest_o + [0, 0, 0.004 * s], 0.128 * s, 0.092 * s,
-                                             0.5 * chest_o[1] + 0.03 * s, 0.5 * chest_o[1] + 0.02 * s,
-                                             n, _n(12, detail, 6, 2), widen=0.08))
-        add("body.joint.spine", J, "spine", ellipsoid([0, 0, 0], (0.118 * s, 0.045 * s, 0.082 * s), n))
-    neck_o = offset.get("neck", np.array([0, 0.24, 0]))
-    if "chest" in names:
-        prof = [(0.0, -0.02), (0.70, 0.0), (0.84, 0.04), (0.95, 0.10), (1.0, 0.15), (0.97, 0.19),
-                (0.86, 0.225), (0.62, 0.25), (0.32, 0.262), (0.0, 0.266)]
-        ch = lathe([(r, y * neck_o[1] / 0.24) for r, y in prof], n)
-        ch.vertices = ch.vertices * [0.172 * s, 1.0, 0.112 * s] + [0, 0, 0.006 * s]
-        add("body.chest", M, "chest", ch)
-        add("body.joint.chest", J, "chest", ellipsoid([0, 0, 0], (0.112 * s, 0.04 * s, 0.08 * s), n))
-    if "neck" in names:
-        head_o = offset.get("head", np.array([0, 0.09, 0]))
-        add("body.neck", M, "neck", capsule([0, -0.01 * s, 0.004 * s], head_o, 0.046 * s, 0.042 * s, n, 3, 0, 2))
-        joint_ball("neck", 0.052)
-    if "head" in names:
-        head = _egg([0, 0.112 * s, 0.008 * s], 0.076 * s, 0.094 * s, 0.118 * s, 0.112 * s, _n(32, detail, 12, 2),
-                    _n(16, detail, 8, 2), widen=0.08)
-        nose = ellipsoid([0, 0.088 * s, -0.083 * s], (0.012 * s, 0.021 * s, 0.016 * s), _n(12, detail, 6, 2),
-                         _frame([1, 0, 0], [0, math.cos(0.25), -math.sin(0.25)]))
-        add("body.head", M, "head", head, nose)
-        ears = [ellipsoid([sx * 0.074 * s, 0.108 * s, 0.014 * s], (0.010 * s, 0.026 * s, 0.016 * s),
-                          _n(10, detail, 6, 2)) for sx in (-1, 1)]
-        add("body.head", M, "head", *ears)
-        joint_ball("head", 0.040)
-    # arms
-    for side in ("L", "R"):
-        sx = -1.0 if side == "L" else 1.0
-        limb(f"body.clavicle.{side}", f"clavicle.{side}", f"shoulder.{side}", 0.046, 0.05)
-        joint_ball(f"shoulder.{side}", 0.052)
-        limb(f"body.upperarm.{side}", f"shoulder.{side}", f"elbow.{side}", 0.047, 0.037, 0.006)
-        joint_ball(f"elbow.{side}", 0.040)
-        limb(f"body.forearm.{side}", f"elbow.{side}", f"wrist.{side}", 0.038, 0.027, 0.005)
-        joint_ball(f"wrist.{side}", 0.029)
-        grip = f"grip.{side}"
-        if grip in names:
-            hand = offset[grip]       # wrist → grip, in the wrist frame; the fist is around the grip point
-            up = -hand                # grip → wrist, in the grip frame
-            hs = np.linalg.norm(hand) / 0.085
-            fist = ellipsoid([sx * 0.010 * s, 0.004 * hs, 0.002 * s], (0.034 * s, 0.047 * hs, 0.038 * s), nj)
-            palm = ellipsoid(0.55 * up + [sx * 0.006 * s, 0, 0], (0.026 * s, 0.045 * hs, 0.036 * s), nj)
-            thumb = capsule([-sx * 0.010 * s, 0.040 * hs, -0.028 * s], [-sx * 0.016 * s, 0.006 * hs, -0.020 * s],
-                            0.011 * s, 0.0095 * s, _n(12, detail, 6, 2), 3, 0.0, 2)
-            knuckles = capsule([sx * 0.004 * s, 0.038 * hs, -0.030 * s], [sx * 0.004 * s, -0.034 * hs, -0.028 * s],
-                               0.013 * s, 0.012 * s, _n(12, detail, 6, 2), 3, 0.0, 3)
-            add(f"body.hand.{side}", M, grip, fist, palm, thumb, knuckles)
-    # legs
-    for side in ("L", "R"):
-        joint_ball(f"hip.{side}", 0.080)
-        limb(f"body.thigh.{side}", f"hip.{side}", f"knee.{side}", 0.080, 0.055, 0.008)
-        joint_ball(f"knee.{side}", 0.057)
-        limb(f"body.shin.{side}", f"knee.{side}", f"ankle.{side}", 0.053, 0.036, 0.009)
-        joint_ball(f"ankle.{side}", 0.038)
-        ankle, toe = f"ankle.{side}", f"toe.{side}"
-        if ankle in names and toe in names:
-            t = offset[toe]           # ball of the foot, in the ankle frame (sole height, forwards -Z)
-            heel_z = 0.075 * s
-            toe_z = t[2] - 0.075 * s
-            add(f"body.shoe.{side}", "shoe", ankle, _shoe(t[1], heel_z, toe_z, 0.048 * s, n))
-    return acc.parts()
-
-
-# ================================================================================================
-# sticks
-# ================================================================================================
-def stick_meshes(proportions: Proportions, detail: float = 1.0) -> list[MeshPart]:
-    """A pair of tapered hickory sticks with acorn beads, each in its grip frame (tip at -stick_tip Y)."""
-    g, t = proportions.stick_grip, proportions.stick_tip
-    r_s, r_n = 0.0072, 0.0031
-    prof = [(0.0, g)]
-    for a in np.linspace(0.5 * np.pi, 0.0, 5)[1:]:
-        prof.append((r_s * math.cos(a) * 0.98 + 0.02 * r_s, g - 0.004 * (1.0 - math.sin(a))))
-    taper_top = -t + 0.14
-    prof.append((r_s, taper_top))
-    for u in np.linspace(1.0, 0.0, _n(8, detail, 4) + 1)[1:]:
-        prof.append((r_n + (r_s - r_n) * u**1.7, -t + 0.015 + (taper_top + t - 0.015) * u))
-    prof += [(0.0038, -t + 0.0128), (0.0046, -t + 0.0100), (0.0048, -t + 0.0070), (0.0043, -t + 0.0035),
-             (0.0030, -t + 0.0011), (0.0, -t)]
-    mesh = lathe(prof, _n(16, detail, 8, 2))
-    return [MeshPart(f"stick.{s}", mesh.copy(), "wood.stick", f"part:stick.{s}") for s in ("L", "R")]
-
-
-# ================================================================================================
-# export helper
-# ================================================================================================
-def mesh_arrays(mesh: trimesh.Trimesh, crease_deg: float = 35.0):
-    """(positions (V, 3) float32, normals (V, 3) float32, faces (F, 3) uint32) for a renderer.
-
-    Vertex normals are smoothed across edges flatter than ``crease_deg``; vertices on sharper
-    edges are split, so cylinders keep crisp caps and curved surfaces shade smoothly.
-    """
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces, dtype=np.int64)
-    fn_w = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])   # area-weighted face normals
-    ln = np.linalg.norm(fn_w, axis=1, keepdims=True)
-    fn = fn_w / np.maximum(ln, 1e-30)
-    corners_v = f.ravel()
-    corners_f = np.repeat(np.arange(len(f)), 3)
-    # faces around each vertex (CSR)
-    order = np.argsort(corners_v, kind="stable")
-    sv, sf = corners_v[order], corners_f[order]
-    starts = np.searchsorted(sv, np.arange(len(v)))
-    counts = np.bincount(sv, minlength=len(v))
-    cos_c = math.cos(math.radians(crease_deg))
-    normals = np.zeros((len(corners_v), 3))
-    maxval = int(counts.max()) if len(counts) else 0
-    for k in range(maxval):
-        has = counts[corners_v] > k
-        idx = np.nonzero(has)[0]
-        g = sf[starts[corners_v[idx]] + k]
-        ok = np.einsum("ij,ij->i", fn[corners_f[idx]], fn[g]) >= cos_c
-        np.add.at(normals, idx[ok], fn_w[g[ok]])
-    nn = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.where(nn > 1e-30, normals / np.maximum(nn, 1e-30), fn[corners_f])
-    key = np.concatenate([corners_v[:, None].astype(np.float64), np.round(normals, 4)], axis=1)
-    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    first = np.zeros(len(uniq), dtype=np.int64)
-    first[inverse[::-1]] = np.arange(len(inverse))[::-1]
-    pos = v[corners_v[first]].astype(np.float32)
-    nrm = normals[first].astype(np.float32)
-    faces = inverse.reshape(-1, 3).astype(np.uint32)
-    return pos, nrm, faces
