@@ -135,6 +135,7 @@ W_SPEED = 5.0                  # × (required time / available time - 1) on top 
 FOOT_SWITCH_DIST = 0.25        # "distance" between two different foot event types (pedals), metres
 V_FOOT_MAX = 1.5               # m/s a foot moves between pedals
 MAX_LAG = 64                   # cap on the remembered lag of the other hand (exactness limit)
+DP_CHUNK = 512                 # groups whose state-independent costs are computed together
 
 HAND_NAMES = ("L", "R")        # limb index 0 = left, 1 = right
 FOOT_NAMES = ("LF", "RF")
@@ -482,12 +483,14 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
     OT = np.empty(P, dtype=np.int64)
     OT[M:] = np.arange(K1)
     OTIME = np.full((2, P), -inf)
-    pred = np.zeros((G, 2), dtype=np.int64)
+    pred = [(0, 0)] * G     # per group and hand that played its last note: the state it came from
     merged = np.zeros((G, 2), dtype=bool)
     mergek = np.full(G, -1, dtype=np.int64)
-    tyl = ty.tolist()
+    tyl, tyPl = ty.tolist(), tyP.tolist()
+    sizes_a = np.array(sizes)
     sgn = (-1.0, 1.0)
     use_pair = w_pair > 0.0
+    chunk_start = chunk_end = 0
 
     mism = _mismatch
     K = K1 - 1   # mismatch of the pair (a, b) played by hands (la, lb): MM[a][b][la][lb]
@@ -501,10 +504,8 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
         c = W_MOVE * D[a, b]
         return c + (W_TOO_FAST + W_SPEED * (r / dt - 1.0)) if dt < r else c
 
-    def travel_vec(b, dt):  # dt > 0 everywhere (inf for "not played yet")
-        rcol = REQ_to[b].take(OT)
-        pen = np.where(dt < rcol, W_TOO_FAST + W_SPEED * (rcol / dt - 1.0), 0.0)
-        return MOVE_to[b].take(OT) + pen
+    def travel_vec(b, dt, types):  # dt > 0 everywhere (inf for "not played yet")
+        return _travel_from(MOVE_to[b].take(types), REQ_to[b].take(types), dt)
 
     def pair_between(prev, new, w):
         """prev/new: lists of (type, limb); mean mismatch × W_PAIR × ρ^Δt."""
@@ -537,53 +538,64 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
             c += cross(b2, b1) if hn == 0 else cross(b1, b2)
             C[hn, 0] = c
 
+    t_types = -inf       # the latest time a type state holds (OTIME[:, M:]); H before now, no penalty is left
     for g in range(1, G):
         ps, pn = int(starts[g - 1]), sizes[g - 1]
         el = ps + pn - 1
         a, ta = tyl[el], gt[g - 1]
-        OT[:M] = tyP[el:el + M][::-1]
-        OTIME[:, :M] = tP[el:el + M][::-1]
         s, nn = int(starts[g]), sizes[g]
         tp = gt[g]
         dt_same = tp - ta
         w = rho ** dt_same
-        dt_o = tp - OTIME
         if pn == 1:
             prev_of = lambda h: [(a, h)]  # noqa: E731
         else:
             pa = tyl[el - 1]
             prev_of = lambda h: [(pa, 1 - h), (a, h)]  # noqa: E731
         if nn == 1:
+            if g >= chunk_end:  # the state-independent terms of the next groups, all at once
+                chunk_end = min(G, g + DP_CHUNK)
+                lag_travel, lag_cross = _lag_terms(np.arange(g, chunk_end), starts, sizes_a, ty, tyP, tP, gt, M,
+                                                   REQ_to, MOVE_to, CR_by_hand)
+                chunk_start = g
+            j = g - chunk_start
             b = tyl[s]
             ts = travel1(a, b, dt_same)
-            tr = travel_vec(b, dt_o)
-            same = np.array([ts + PF[b, 0] + pair_between(prev_of(0), [(b, 0)], w),
-                             ts + PF[b, 1] + pair_between(prev_of(1), [(b, 1)], w)])
-            other = np.array([PF[b, 1] + pair_between(prev_of(0), [(b, 1)], w) + CR[a, b],
-                              PF[b, 0] + pair_between(prev_of(1), [(b, 0)], w) + CR[b, a]])
-            Csame = C + (same[:, None] + CR_by_hand[b].take(OT, axis=1))
-            Cother = C + tr + other[:, None]
+            same = np.array([[ts + PF[b, 0] + pair_between(prev_of(0), [(b, 0)], w)],
+                             [ts + PF[b, 1] + pair_between(prev_of(1), [(b, 1)], w)]])
+            other = np.array([[PF[b, 1] + pair_between(prev_of(0), [(b, 1)], w) + CR[a, b]],
+                              [PF[b, 0] + pair_between(prev_of(1), [(b, 0)], w) + CR[b, a]]])
+            Csame = C + (same + lag_cross[j])
+            Cother = C + lag_travel[j]
+            if tp - t_types < H:  # some type state is recent enough for a penalty (the lag cap)
+                Cother[:, M:] = C[:, M:] + travel_vec(b, tp - OTIME[:, M:], np.arange(K1))
+            Cother += other
             i1, i0 = Cother.argmin(axis=1).tolist()
             last = Csame[:, M - 1].tolist()
             Csame[:, 1:M] = Csame[:, :M - 1]      # the other hand's last note is one more behind
             Csame[0, 0] = Cother[1, i0]
             Csame[1, 0] = Cother[0, i1]
             pred[g] = (P + i0, i1)
-            k = int(OT[M - 1])
+            k = tyPl[el]
             if k != NONE:
                 col = M + k
                 for h in (0, 1):
                     if last[h] < Csame[h, col]:
                         Csame[h, col] = last[h]
-                        OTIME[h, col] = OTIME[h, M - 1]
+                        OTIME[h, col] = tP[el]
+                        t_types = max(t_types, tP[el])
                         merged[g, h] = True
                         mergek[g] = k
             C = Csame
         else:
+            OT[:M] = tyP[el:el + M][::-1]
+            OTIME[:, :M] = tP[el:el + M][::-1]
+            dt_o = tp - OTIME
             b1, b2 = tyl[s], tyl[s + 1]
             ts1, ts2 = travel1(a, b1, dt_same), travel1(a, b2, dt_same)
-            tr1, tr2 = travel_vec(b1, dt_o), travel_vec(b2, dt_o)
+            tr1, tr2 = travel_vec(b1, dt_o, OT), travel_vec(b2, dt_o, OT)
             newC = np.full_like(C, inf)
+            came = []
             for hn in (0, 1):
                 fixed = PF[b2, hn] + PF[b1, 1 - hn] + within(b1, b2, hn)
                 fixed += cross(b2, b1) if hn == 0 else cross(b1, b2)
@@ -597,7 +609,8 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
                     cand[h] += fixed + pair_between(prev_of(h), new, w)
                 i = int(cand.argmin())
                 newC[hn, 0] = cand.flat[i]
-                pred[g, hn] = i
+                came.append(i)
+            pred[g] = tuple(came)
             C = newC
 
     best = int(C.argmin())
@@ -616,12 +629,38 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
         if g == 0:
             break
         if p == 0:
-            h, p = divmod(int(pred[g, h]), P)
+            h, p = divmod(pred[g][h], P)
         elif p < M:
             p -= 1
         elif merged[g, h] and p == M + mergek[g]:
             p = M - 1
     return limb, total
+
+
+def _travel_from(move: np.ndarray, req: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """Travel cost of notes ``dt`` seconds after the notes they move from (any matching shapes):
+    ``move`` (W_MOVE · distance) plus the penalty when dt is shorter than ``req`` (s)."""
+    return move + np.where(dt < req, W_TOO_FAST + W_SPEED * (req / dt - 1.0), 0.0)
+
+
+def _lag_terms(gs, starts, sizes, ty, tyP, tP, gt, M, REQ_to, MOVE_to, CR_by_hand):
+    """The cost terms of groups ``gs`` (N,) that do not depend on the search's state, as if each were one
+    note (b = its first), for every state (P = M + K + 1 states of the other hand):
+
+    travel : (N, P) the other hand's travel to b, from the note a lag state remembers (lag 1 … M) or, for
+             a type state, from that type long enough ago for no penalty
+    cross  : (N, 2, P) the crossing cost after b is played by hand 0 or 1 next to the other hand's note
+    """
+    K1 = MOVE_to.shape[0]
+    el = starts[gs - 1] + sizes[gs - 1] - 1                 # each previous group's last note
+    window = el[:, None] + np.arange(M - 1, -1, -1)         # lag 1 … M, as indices into tyP / tP
+    b = ty[starts[gs]][:, None]
+    types = np.concatenate([tyP[window], np.broadcast_to(np.arange(K1), (len(gs), K1))], axis=1)
+    travel = np.concatenate([_travel_from(MOVE_to[b, tyP[window]], REQ_to[b, tyP[window]],
+                                          gt[gs][:, None] - tP[window]),
+                             np.broadcast_to(MOVE_to[b[:, 0]], (len(gs), K1))], axis=1)
+    cross = CR_by_hand[b, :, types].transpose(0, 2, 1)
+    return travel, cross
 
 
 # ---- scoring any assignment with the optimal method's cost ------------------------------------

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-FRAME_BLOCK = 1000   # frames solved together: their work stays in cache (no power of two: rows a page apart alias)
+FRAME_BLOCK = 2000   # frames solved together: their work stays in cache (no power of two: rows a page apart alias)
 
 
 def euler_matrices(angles_deg: np.ndarray) -> np.ndarray:

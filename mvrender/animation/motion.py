@@ -127,24 +127,22 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
 
     # -- parts whose state the strokes depend on: hi-hat openness first (its foot), cymbals --------
     rest_parts = kit.rest_parts()
-    part_names = sorted([*rest_parts, "stick.L", "stick.R"])
-    part_world = np.empty((T, len(part_names), 4, 4), dtype=np.float32)
-    part = {name: part_world[:, i] for i, name in enumerate(part_names)}    # (T, 4, 4) each
+    part_names = [*sorted(rest_parts), "stick.L", "stick.R"]    # sorted: kit part names are "beater.…" to "hihat.…"
     hat_piece = next((n for n, p in kit.pieces.items() if p.kind == "hihat"), None)
     hat_pedal = kit.pedal_name_of_piece(hat_piece) if hat_piece else None
     hat_foot = kit.spec.pedals[hat_pedal].foot if hat_pedal else None
     hat_h = _foot_level_track(perf, kit, hat_foot, frac)
     hat_h_frames = hat_h(times)
+    moving: dict[str, _Linear] = {}       # kit part name → its transforms over the frames
     for name, m in rest_parts.items():
         if name.startswith("cymbal."):
             piece = name.split(".", 1)[1]
             sel = ev_piece == piece
             eta, amax, beta = kit.cymbal_params(piece)
-            _swing_frames(m, cymbal_angles(ev_times[sel], ev_vel[sel], times, eta, amax, beta), part[name])
+            moving[name] = _swung(m, cymbal_angles(ev_times[sel], ev_vel[sel], times, eta, amax, beta))
         elif name == "hihat.top":
             lift = pedal_level(hat_h_frames, frac) * kit.pieces[hat_piece].open_gap   # openness 0 … 1
-            part[name][:] = m
-            part[name][:, :3, 3] = m[:3, 3] + lift[:, None] * m[:3, 1]
+            moving[name] = _lifted(m, lift)
 
     # -- hit sites (they ride on the moving parts) at the event times, for contact correction ------
     sites_def = _hit_sites(kit)
@@ -230,31 +228,42 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         b = pedal_level(h, frac) if h is not None else np.ones(T)
         m = rest_parts[f"footboard.{pname}"]
         ang = FOOTBOARD_DOWN_DEG + (FOOTBOARD_UP_DEG - FOOTBOARD_DOWN_DEG) * b
-        _swing_frames(_rigid(np.eye(3), m[:3, 3]), ang, part[f"footboard.{pname}"])
+        moving[f"footboard.{pname}"] = _swung(_rigid(np.eye(3), m[:3, 3]), ang)
         if f"beater.{pname}" in rest_parts:
             contact = kit.beater_contact_angle()
-            _swing_frames(_rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
-                          contact + (BEATER_REST_DEG - contact) * b, part[f"beater.{pname}"])
+            moving[f"beater.{pname}"] = _swung(_rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
+                                               contact + (BEATER_REST_DEG - contact) * b)
+    part_world = np.empty((T, len(part_names), 4, 4), dtype=np.float32)
+    entries = np.empty((len(rest_parts), 16, T), dtype=np.float32)   # frame-last, the kit's parts
+    for i, name in enumerate(part_names[:len(rest_parts)]):
+        moving[name].entries(out=entries[i])
+    part_world[:, :len(rest_parts)].reshape(T, -1)[:] = entries.reshape(-1, T).T
     for side in ("L", "R"):
-        part[f"stick.{side}"][:] = joint_world[:, sk.index(f"grip.{side}")]
+        part_world[:, part_names.index(f"stick.{side}")] = joint_world[:, sk.index(f"grip.{side}")]
 
     # -- sites --------------------------------------------------------------------------------------------
     p = sk.proportions
     beaters = {pname: "R" if pedal.foot == "RF" else "L" for pname, pedal in kit.spec.pedals.items()
-               if f"beater.{pname}" in part}
+               if f"beater.{pname}" in moving}
     site_names = sorted({*(f"{s}.{side}" for s in ("stick_tip", "foot") for side in ("L", "R")),
                          *(f"beater.{side}" for side in beaters.values()), *(f"hit.{t}" for t in sites_def)})
-    site_world = np.empty((T, len(site_names), 3), dtype=np.float32)
-    sites = {name: site_world[:, i] for i, name in enumerate(site_names)}     # (T, 3) each
+    site_of = {name: i for i, name in enumerate(site_names)}
+    points = np.empty((len(site_names), 3, T), dtype=np.float32)     # frame-last, written to site_world at once
     for side in ("L", "R"):
         grip = joint_world[:, sk.index(f"grip.{side}")]
-        sites[f"stick_tip.{side}"][:] = transform_points(grip, np.array([0.0, -p.stick_tip, 0.0]))
-        sites[f"foot.{side}"][:] = joint_world[:, sk.index(f"toe.{side}"), :3, 3]
-    for pname, side in beaters.items():
-        head = transform_points(part[f"beater.{pname}"], np.array([0.0, BEATER_LENGTH, 0.0]))
-        sites[f"beater.{side}"][:] = head - np.array([0.0, 0.0, BEATER_RADIUS])
+        points[site_of[f"stick_tip.{side}"]] = (grip[:, :3, 3] - p.stick_tip * grip[:, :3, 1]).T
+        points[site_of[f"foot.{side}"]] = joint_world[:, sk.index(f"toe.{side}"), :3, 3].T
+    for pname, side in beaters.items():   # the face of the beater's head: BEATER_RADIUS to -Z of its centre
+        face = points[site_of[f"beater.{side}"]]
+        moving[f"beater.{pname}"].point(np.array([0.0, BEATER_LENGTH, 0.0]), out=face)
+        face[2] -= BEATER_RADIUS
     for t, (name, local) in sites_def.items():
-        sites[f"hit.{t}"][:] = local if name is None else transform_points(part[name], local)
+        if name is None:
+            points[site_of[f"hit.{t}"]] = local[:, None]
+        else:
+            moving[name].point(local, out=points[site_of[f"hit.{t}"]])
+    site_world = np.empty((T, len(site_names), 3), dtype=np.float32)
+    site_world.reshape(T, -1)[:] = points.reshape(-1, T).T
 
     return Motion(
         frame_times=times,
@@ -278,14 +287,55 @@ def _event_table(perf: Performance) -> np.ndarray:
     return events
 
 
-def _swing_frames(rest: np.ndarray, deg: np.ndarray, out: np.ndarray) -> None:
-    """``rest @ Rx(deg)`` per frame into ``out`` (T, 4, 4): a (4, 4) rest transform turned (T,) degrees about
-    its local +X."""
+@dataclass(frozen=True)
+class _Linear:
+    """A part's world transforms over T frames, linear in a few values per frame:
+    ``M(t) = K[0] + sum_b v[b, t] K[b + 1]``.
+
+    K : (B + 1, 4, 4) transforms (metres); v : (B, T) values per frame
+    """
+
+    K: np.ndarray
+    v: np.ndarray
+
+    def entries(self, out: np.ndarray) -> None:
+        """The transforms' 16 entries (row-major) per frame into ``out`` (16, T)."""
+        _combine(self.K.reshape(len(self.K), 16), self.v, out)
+
+    def point(self, local: np.ndarray, out: np.ndarray) -> None:
+        """Where a point (3,) fixed in the part lies, into ``out`` (3, T), metres."""
+        _combine(self.K[:, :3, :3] @ local + self.K[:, :3, 3], self.v, out)
+
+
+def _combine(K: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
+    """``K[0] + sum_b v[b] K[b + 1]`` per frame: K (B + 1, N), v (B, T) → out (N, T); rows whose K[1:] are
+    all zero are the constant K[0]."""
+    live = np.any(K[1:] != 0.0, axis=0)
+    out[~live] = K[0, ~live, None]
+    rows = np.multiply.outer(K[1, live], v[0])
+    for b in range(1, len(v)):
+        rows += np.multiply.outer(K[b + 1, live], v[b])
+    rows += K[0, live, None]
+    out[live] = rows
+
+
+def _swung(rest: np.ndarray, deg: np.ndarray) -> _Linear:
+    """``rest @ Rx(deg)``: a (4, 4) rest transform turned (T,) degrees about its local +X."""
     rad = np.radians(deg)
-    c, s = np.cos(rad)[:, None], np.sin(rad)[:, None]
-    out[:] = rest
-    out[:, :3, 1] = c * rest[:3, 1] + s * rest[:3, 2]
-    out[:, :3, 2] = c * rest[:3, 2] - s * rest[:3, 1]
+    K = np.zeros((3, 4, 4))
+    K[0] = rest
+    K[0, :3, 1:3] = 0.0
+    K[1, :3, 1], K[1, :3, 2] = rest[:3, 1], rest[:3, 2]      # × cos
+    K[2, :3, 1], K[2, :3, 2] = rest[:3, 2], -rest[:3, 1]     # × sin
+    return _Linear(K, np.stack([np.cos(rad), np.sin(rad)]))
+
+
+def _lifted(rest: np.ndarray, lift: np.ndarray) -> _Linear:
+    """A (4, 4) rest transform moved (T,) metres along its local +Y."""
+    K = np.zeros((2, 4, 4))
+    K[0] = rest
+    K[1, :3, 3] = rest[:3, 1]
+    return _Linear(K, lift[None])
 
 
 TRAVEL_CHECKS = np.linspace(0.04, 0.96, 24)  # where along a segment the stick path is checked

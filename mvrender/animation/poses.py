@@ -30,7 +30,7 @@ STROKE_HEIGHT = 0.30        # metres the stick tip rises from DOWN to UP (profil
 UP_EXTRA_ANGLE = 38.0       # degrees the stick turns upwards from DOWN to UP
 FOOT_LIFT = 0.045           # metres the ball of the foot hovers above the resting board in UP
 TIP_TOLERANCE = 0.5e-3      # metres: a solve worse than this is reported
-NEAR_MARGIN = 1e-4          # metres added to the bounding spheres of the obstacles, for rounding
+NEAR_MARGIN = 1e-4          # metres added to the bounds of Obstacles.near, for rounding
 NEAR_BLOCK = 1024           # points per matrix product in Obstacles.near: products this thin stay on one
                             # BLAS thread, far cheaper than waking a thread pool (on a busy machine above all)
 
@@ -156,19 +156,50 @@ class Obstacles:
         pts: (P, 3). Conservative: every pair whose ``pair_distances`` is below the reach is listed (and
         some farther ones). Each obstacle lies in a bounding sphere (centre c, radius R) such that its
         distance is at least (|p - c| - R) / sqrt(2) outside it, so a pair is listed when
-        |p - c| < R + sqrt(2) reach; that test is one matrix product over all pairs.
+        |p - c| < R + sqrt(2) reach; a capsule's pair, in addition, only when the point lies within its
+        radius + reach of the capsule's axis line. Each test is one matrix product over all pairs.
+        """
+        r = np.maximum(np.asarray(reach, dtype=np.float64), 0.0)
+        x, y, z = pts.T
+        terms = np.empty((13, len(pts)))     # per point: the factors listed in _near_terms
+        terms[:3] = pts.T
+        terms[3] = 1.0
+        np.einsum("pj,pj->p", pts, pts, out=terms[4])
+        terms[4] -= 2.0 * r * r
+        terms[5] = r
+        for row, (u, v) in enumerate(((x, x), (y, y), (z, z), (x, y), (x, z), (y, z), (r, r)), start=6):
+            np.multiply(u, v, out=terms[row])
+        n_all, n_cyl = len(self.cyl_c) + len(self.cap_a), len(self.cyl_c)
+        close = np.empty((len(pts), n_all), dtype=bool)
+        for a in range(0, len(pts), NEAR_BLOCK):
+            block = close[a:a + NEAR_BLOCK]
+            product = terms[:, a:a + NEAR_BLOCK].T @ self._near_terms
+            np.less(product[:, :n_all], 0.0, out=block)
+            block[:, n_cyl:] &= product[:, n_all:] < 0.0
+        return np.divmod(np.flatnonzero(close), n_all)
+
+    @cached_property
+    def _near_terms(self) -> np.ndarray:
+        """(13, C+2K) per-obstacle factors of ``near``'s tests, for the per-point factors
+        [x, y, z, 1, |p|² − 2r², r, x², y², z², xy, xz, yz, r²] of a point p = (x, y, z) with reach r.
+
+        The first C+K columns give |p − c|² − (R + sqrt(2) r)² for each bounding sphere (centre c, radius R);
+        the last K give, for each capsule (axis from a along the unit vector u, radius ρ + NEAR_MARGIN),
+        |q|² − (q·u)² − (ρ + r)² with q = p − a: the squared distance to the axis line less the reach's.
         """
         centre, radius = self._bounding_spheres
-        k = math.sqrt(2.0)
-        r = np.maximum(np.asarray(reach, dtype=np.float64), 0.0)
-        # |p - c|^2 - (R + k r)^2 < 0, written as a product of per-point and per-obstacle terms
-        lhs = np.column_stack([pts, np.ones(len(pts)), np.einsum("pj,pj->p", pts, pts) - (k * r) ** 2, r])
-        rhs = np.vstack([-2.0 * centre.T, np.einsum("oj,oj->o", centre, centre) - radius ** 2,
-                         np.ones(len(radius)), -2.0 * k * radius])
-        close = np.empty((len(pts), len(radius)), dtype=bool)
-        for a in range(0, len(pts), NEAR_BLOCK):
-            np.less(lhs[a:a + NEAR_BLOCK] @ rhs, 0.0, out=close[a:a + NEAR_BLOCK])
-        return np.divmod(np.flatnonzero(close), len(radius))
+        spheres = np.vstack([-2.0 * centre.T, np.einsum("oj,oj->o", centre, centre) - radius ** 2,
+                             np.ones(len(radius)), -2.0 * math.sqrt(2.0) * radius, np.zeros((7, len(radius)))])
+        a, ab = self.cap_a, self.cap_b - self.cap_a
+        u = ab / np.maximum(np.linalg.norm(ab, axis=-1), 1e-12)[:, None]
+        beta = np.einsum("kj,kj->k", a, u)
+        rho = self.cap_r + NEAR_MARGIN
+        ux, uy, uz = u.T
+        lines = np.vstack([(-2.0 * a + 2.0 * beta[:, None] * u).T, np.einsum("kj,kj->k", a, a) - beta ** 2 - rho ** 2,
+                           np.zeros(len(a)), -2.0 * rho,
+                           1.0 - ux * ux, 1.0 - uy * uy, 1.0 - uz * uz, -2.0 * ux * uy, -2.0 * ux * uz, -2.0 * uy * uz,
+                           -np.ones(len(a))])
+        return np.hstack([spheres, lines])
 
     @cached_property
     def _bounding_spheres(self) -> tuple[np.ndarray, np.ndarray]:

@@ -56,5 +56,4 @@ def head_follow(event_times: np.ndarray, head_poses: np.ndarray, rest: np.ndarra
     keys_t = np.concatenate([[event_times[0] - 1.0], event_times - tau])
     keys_v = np.concatenate([rest[None], head_poses])
     keys_t, keys_v = scalar_track(keys_t, keys_v.reshape(len(keys_v), -1))
-    flat = np.stack([sample_smooth(keys_t, keys_v[:, c], t) for c in range(keys_v.shape[1])], -1)
-    return flat.reshape(len(t), 2, 3)
+    return sample_smooth(keys_t, keys_v, t).reshape(len(t), 2, 3)

@@ -34,6 +34,10 @@ TRAVEL_LIFT = 0.35      # a travelling stick is lifted to at least this fraction
 # per chain joint (clavicle, shoulder, elbow, wrist) time-warp exponents: into the hit, out of it
 ARM_SCRIPT = {DOWN_SEG: (0.9, 0.85, 0.7, 1.6), UP_SEG: (1.2, 1.2, 1.3, 0.7)}
 LEG_SCRIPT = {DOWN_SEG: (0.9, 1.0, 1.2), UP_SEG: (1.0, 1.0, 0.9)}
+# per segment kind, the ease f(s) = s (c1 + s (c2 + s c3)): s² into a hit, 1 − (1 − s)² out of it, 0 held,
+# smoothstep 3s² − 2s³ in travel
+EASE = np.zeros((4, 3))
+EASE[DOWN_SEG], EASE[UP_SEG], EASE[TRAVEL_SEG] = (0.0, 1.0, 0.0), (2.0, -1.0, 0.0), (0.0, 3.0, -2.0)
 
 
 @dataclass(frozen=True)
@@ -73,9 +77,8 @@ class Track:
         for seg, exps in self.script.items():
             exponents[seg] = exps
         s = u[:, None] ** np.take(exponents, kind, axis=0)
-        f = np.where(kind[:, None] == DOWN_SEG, s * s,
-                     np.where(kind[:, None] == UP_SEG, 1.0 - (1.0 - s) ** 2,
-                              np.where(kind[:, None] == HOLD_SEG, 0.0, s * s * (3.0 - 2.0 * s))))
+        c1, c2, c3 = np.take(EASE, kind, axis=0).T[:, :, None]
+        f = s * (c1 + s * (c2 + s * c3))
         out = np.take(self.poses, k, axis=0)
         out += np.take(np.diff(self.poses, axis=0), k, axis=0) * f[:, :, None]
         if self.lift.any():
@@ -177,12 +180,14 @@ def scalar_track(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def sample_smooth(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Smoothstep interpolation of scalar keys (holds the ends)."""
+    """Smoothstep interpolation of keys at ``times`` (K,) with ``values`` (K,) or (K, C), at ``t`` (T,) →
+    (T,) or (T, C) (holds the ends)."""
+    values = np.asarray(values)
     if len(times) == 0:
-        return np.zeros_like(t)
+        return np.zeros(t.shape + values.shape[1:])
     if len(times) == 1:
-        return np.full_like(t, values[0], dtype=np.float64)
+        return np.full(t.shape + values.shape[1:], values[0], dtype=np.float64)
     k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
     u = np.clip((t - times[k]) / np.maximum(times[k + 1] - times[k], 1e-9), 0.0, 1.0)
-    s = u * u * (3.0 - 2.0 * u)
+    s = (u * u * (3.0 - 2.0 * u)).reshape(t.shape + (1,) * (values.ndim - 1))
     return values[k] + (values[k + 1] - values[k]) * s
