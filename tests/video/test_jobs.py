@@ -392,8 +392,11 @@ def test_ctrl_c_stops_cleanly(tmp_path, reference):
     out = tmp_path / "c.mp4"
     cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "--audio", str(DEMO_WAV), "-o", str(out),
            "--frames", "0:40", *TINY]
+    # as from a terminal: SIGINT at its default even when this suite runs where it is ignored (a
+    # background job of a non-interactive shell), which Python would otherwise inherit
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     frames = tmp_path / "c.frames"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:  # wait for some frames, then Ctrl-C
