@@ -19,7 +19,7 @@ from typing import Any, Literal
 import pydantic
 
 from mvrender.errors import ConfigError
-from mvrender.tomlio import Frozen, key_path, read_toml, validate
+from mvrender.tomlio import Frozen, key_path, model_in, read_toml, validate
 
 CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
 
@@ -377,15 +377,5 @@ def _field_at(model, loc: tuple):
         if isinstance(part, int) or fields is None or part not in fields:
             continue
         info = fields[part]
-        current = _model_in(info.annotation)
+        current = model_in(info.annotation)
     return info
-
-
-def _model_in(annotation):
-    if isinstance(annotation, type) and issubclass(annotation, pydantic.BaseModel):
-        return annotation
-    for arg in getattr(annotation, "__args__", ()) or ():
-        found = _model_in(arg)
-        if found is not None:
-            return found
-    return None

@@ -72,7 +72,7 @@ def _allowed_keys(model: type[pydantic.BaseModel], loc: tuple) -> list[str]:
         if fields is None:
             return []
         if part in fields:
-            current = _model_of(fields[part].annotation)
+            current = model_in(fields[part].annotation)
         else:  # a dict of models: the key is a user name
             current = current if hasattr(current, "model_fields") else None
     if current is None or not hasattr(current, "model_fields"):
@@ -80,11 +80,12 @@ def _allowed_keys(model: type[pydantic.BaseModel], loc: tuple) -> list[str]:
     return sorted(current.model_fields)
 
 
-def _model_of(annotation: Any):
+def model_in(annotation: Any):
+    """The pydantic model class a field annotation holds (directly, or inside Optional/list/…), or None."""
     if isinstance(annotation, type) and issubclass(annotation, pydantic.BaseModel):
         return annotation
     for arg in getattr(annotation, "__args__", ()) or ():
-        found = _model_of(arg)
+        found = model_in(arg)
         if found is not None:
             return found
     return None
