@@ -25,8 +25,7 @@ from mvrender.animation.kit import FOOT_BALL_ON_BOARD
 from mvrender.animation.clearance import clear_travel
 from mvrender.animation.poses import FOOT_LIFT, PoseLibrary
 from mvrender.animation.secondary import beat_nod, cymbal_angles, head_follow
-from mvrender.animation.strokes import (ARM_SCRIPT, LEG_SCRIPT, StrokeEvent, build_track, sample_smooth,
-                                        scalar_track)
+from mvrender.animation.strokes import ARM_SCRIPT, LEG_SCRIPT, Strokes, build_track, sample_smooth, scalar_track
 
 EVENT_DTYPE = np.dtype([("time_s", "f8"), ("type", "U16"), ("limb", "U2"), ("velocity", "f4")])
 
@@ -118,9 +117,11 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     sk = lib.skeleton
     T = len(times)
     params = kit.params
-    angles = np.repeat(lib.base[:, :, None], T, axis=2).transpose(2, 0, 1)   # (T, J, 3), frames contiguous
+    angles = np.empty((len(sk.names), 3, T))      # (J, 3, T) degrees, frame-last: every write is contiguous
+    angles[:] = lib.base[:, :, None]
     ev_times = np.array([e.time_s for e in perf.events])
     ev_types = [e.type for e in perf.events]
+    ev_types_arr = np.array(ev_types, dtype=str)
     ev_vel = np.array([e.velocity01 for e in perf.events])
     ev_piece = np.array([kit.events[t].piece for t in ev_types], dtype=str)
     limbs = np.array(perf.limbs)
@@ -165,49 +166,38 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         chain = lib.chain_indices(limb)
         offsets = np.zeros((len(idx), 3))   # how far each event's hit point has moved from the rest kit's
         if limb in ("L", "R"):
-            types_here = np.array([ev_types[i] for i in idx], dtype=str)
+            types_here = ev_types_arr[idx]
             for t in np.unique(types_here):
                 of_type = types_here == t
                 offsets[of_type] = hit_at(t, ev_times[idx[of_type]]) - kit.hit_point(t)
-        strokes, diffs = [], {}
-        moved = np.any(np.abs(offsets) > 1e-6, axis=1)
-        for i, offset, off in zip(idx, offsets, moved):
-            t = ev_types[i]
-            key = (limb, t)
-            if key not in lib.down:
-                continue
-            down = lib.down[key]
-            if key not in diffs:
-                diffs[key] = (lib.up[key].angles - down.angles, kit.events[t].el)
-            diff, el = diffs[key]
-            d = down.angles
-            if off and down.jac_pinv is not None:
-                d = d + (down.jac_pinv @ offset).reshape(d.shape)
-            strokes.append(StrokeEvent(ev_times[i], t, float(ev_vel[i]), el, d, diff))
+        strokes = _limb_strokes(lib, kit, limb, ev_times[idx], ev_types_arr[idx], ev_vel[idx], offsets)
         idle = lib.idle[limb]
         if limb in ("L", "R"):
             track = build_track(strokes, idle, params.delta, params.a, ARM_SCRIPT)
             clear_travel(track, limb, lib, kit)
-            angles[:, chain] = track.sample(times)
+            angles[chain] = track.sample_frame_last(times)
             continue
-        kicks = [e for e in strokes if e.type != "HIHATPEDAL" and kit.pieces[kit.events[e.type].piece].kind == "kick"]
-        if limb == hat_foot and not kicks:
+        kinds = np.array([kit.pieces[kit.events[t].piece].kind for t in strokes.types], dtype=str)
+        if limb == hat_foot and not np.any((kinds == "kick") & (strokes.types != "HIHATPEDAL")):
             # the hi-hat foot follows the hat's level track (pedal strokes + open/closed states + CC4)
             ref = _foot_ref(lib, limb, "HIHATPEDAL")
             if ref is not None:
                 down_a, diff = ref
-                angles[:, chain] = down_a[None] + hat_h_frames[:, None, None] * diff[None]
+                angles[chain] = down_a[:, :, None] + diff[:, :, None] * hat_h_frames
             continue
-        angles[:, chain] = build_track(strokes, idle, params.delta, params.a, LEG_SCRIPT,
-                                       lift_travel=False).sample(times)
+        angles[chain] = build_track(strokes, idle, params.delta, params.a, LEG_SCRIPT,
+                                    lift_travel=False).sample_frame_last(times)
         # each kick pedal under this foot follows the foot's strokes on it (idle: at rest, UP)
+        pieces = np.array([kit.events[t].piece for t in strokes.types], dtype=str)
         for pname, pedal in kit.spec.pedals.items():
             if pedal.foot != limb or kit.pieces[pedal.piece].kind != "kick":
                 continue
-            mine = [StrokeEvent(e.time_s, e.type, e.velocity, e.el, _ZERO1, _ONE1) for e in strokes
-                    if kit.events[e.type].piece == pedal.piece]
+            on = pieces == pedal.piece
+            n = int(on.sum())
+            mine = Strokes(strokes.times[on], strokes.types[on], strokes.velocity[on], strokes.el[on],
+                           np.zeros((n, 1, 3)), np.ones((n, 1, 3)))
             track = build_track(mine, _ONE1, params.delta, params.a, {0: (1.0,), 1: (1.0,)}, lift_travel=False)
-            pedal_h[pname] = track.sample(times)[:, 0, 0]
+            pedal_h[pname] = track.sample_frame_last(times)[0, 0]
     if hat_pedal is not None:
         pedal_h[hat_pedal] = hat_h_frames
 
@@ -217,11 +207,10 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         poses = np.stack([lib.head[ev_types[i]] for i in hand_idx])
         rest = np.stack([lib.base[sk.index("neck")], lib.base[sk.index("head")]])
         hn = head_follow(ev_times[hand_idx], poses, rest, times)
-        angles[:, sk.index("neck")] = hn[:, 0]
-        angles[:, sk.index("head")] = hn[:, 1]
-    angles[:, sk.index("neck"), 0] += beat_nod(perf.beats, perf.beat_strength, times)
+        angles[[sk.index("neck"), sk.index("head")]] = hn.transpose(1, 2, 0)
+    angles[sk.index("neck"), 0] += beat_nod(perf.beats, perf.beat_strength, times)
 
-    joint_world = forward_kinematics(sk.parents, sk.offsets, angles, dtype=np.float32)
+    joint_world = forward_kinematics(sk.parents, sk.offsets, angles.transpose(2, 0, 1), dtype=np.float32)
 
     # -- pedals follow the feet ------------------------------------------------------------------------
     for pname, pedal in kit.spec.pedals.items():
@@ -234,11 +223,12 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
             contact = kit.beater_contact_angle()
             moving[f"beater.{pname}"] = _swung(_rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
                                                contact + (BEATER_REST_DEG - contact) * b)
-    part_world = np.empty((T, len(part_names), 4, 4), dtype=np.float32)
-    entries = np.empty((len(rest_parts), 16, T), dtype=np.float32)   # frame-last, the kit's parts
-    for i, name in enumerate(part_names[:len(rest_parts)]):
+    n_kit = len(rest_parts)
+    entries = np.empty((n_kit, 16, T), dtype=np.float32)   # frame-last, the kit's parts
+    for i, name in enumerate(part_names[:n_kit]):
         moving[name].entries(out=entries[i])
-    part_world[:, :len(rest_parts)].reshape(T, -1)[:] = entries.reshape(-1, T).T
+    part_world = np.empty((T, len(part_names), 4, 4), dtype=np.float32)
+    _transpose_into(part_world.reshape(T, -1)[:, :16 * n_kit], entries.reshape(-1, T))
     for side in ("L", "R"):
         part_world[:, part_names.index(f"stick.{side}")] = joint_world[:, sk.index(f"grip.{side}")]
 
@@ -264,7 +254,7 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         else:
             moving[name].point(local, out=points[site_of[f"hit.{t}"]])
     site_world = np.empty((T, len(site_names), 3), dtype=np.float32)
-    site_world.reshape(T, -1)[:] = points.reshape(-1, T).T
+    _transpose_into(site_world.reshape(T, -1), points.reshape(-1, T))
 
     return Motion(
         frame_times=times,
@@ -320,6 +310,15 @@ def _combine(K: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
     out[live] = rows
 
 
+TRANSPOSE_BLOCK = 512   # frames per step of a frame-last → frame-first copy: both sides stay in cache
+
+
+def _transpose_into(out: np.ndarray, rows: np.ndarray) -> None:
+    """``out[:] = rows.T`` for rows (N, T) → out (T, N), a block of frames at a time."""
+    for f0 in range(0, rows.shape[1], TRANSPOSE_BLOCK):
+        out[f0:f0 + TRANSPOSE_BLOCK] = rows[:, f0:f0 + TRANSPOSE_BLOCK].T
+
+
 def _swung(rest: np.ndarray, deg: np.ndarray) -> _Linear:
     """``rest @ Rx(deg)``: a (4, 4) rest transform turned (T,) degrees about its local +X."""
     rad = np.radians(deg)
@@ -339,8 +338,33 @@ def _lifted(rest: np.ndarray, lift: np.ndarray) -> _Linear:
     return _Linear(K, lift[None])
 
 
-_ZERO1 = np.zeros((1, 3))
 _ONE1 = np.ones((1, 3))
+
+
+def _limb_strokes(lib: PoseLibrary, kit: Kit, limb: str, times: np.ndarray, types: np.ndarray,
+                  velocity: np.ndarray, offsets: np.ndarray) -> Strokes:
+    """The strokes of one limb's events (N,): the contact (DOWN) pose of each, moved by the pose's Jacobian
+    towards where its hit point has moved (``offsets`` (N, 3) metres), and UP − DOWN. Events whose type has
+    no pose for this limb are left out."""
+    C = len(lib.chain_indices(limb))
+    uniq, which = np.unique(types, return_inverse=True)
+    known = np.array([(limb, t) in lib.down for t in uniq], dtype=bool)
+    keep = known[which] if len(types) else np.zeros(0, dtype=bool)
+    which, offsets = which[keep], offsets[keep]
+    n = len(which)
+    down, diff, el = np.empty((n, C, 3)), np.empty((n, C, 3)), np.empty(n)
+    moved = np.any(np.abs(offsets) > 1e-6, axis=1)
+    for u in np.flatnonzero(known):
+        t = str(uniq[u])
+        of_type = which == u
+        pose = lib.down[(limb, t)]
+        down[of_type] = pose.angles
+        diff[of_type] = lib.up[(limb, t)].angles - pose.angles
+        el[of_type] = kit.events[t].el
+        shift = of_type & moved
+        if pose.jac_pinv is not None and shift.any():
+            down[shift] += (offsets[shift] @ pose.jac_pinv.T).reshape(-1, C, 3)
+    return Strokes(times[keep], types[keep], velocity[keep].astype(np.float64), el, down, diff)
 
 
 def _foot_ref(lib: PoseLibrary, limb: str, event_type: str):

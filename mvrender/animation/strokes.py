@@ -64,110 +64,155 @@ class Track:
     diffs: np.ndarray | None = None  # per key: UP − DOWN of that stroke (K, C, 3), zeros for idle
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Poses at times ``t`` (T,) → (T, C, 3) degrees."""
+        """Poses at times ``t`` (T,) → (T, C, 3) degrees (a view of ``sample_frame_last``)."""
+        return self.sample_frame_last(t).transpose(2, 0, 1)
+
+    def sample_frame_last(self, t: np.ndarray) -> np.ndarray:
+        """Poses at times ``t`` (T,) → (C, 3, T) degrees, the frame axis contiguous."""
         t = np.asarray(t, dtype=np.float64)
-        K = len(self.times)
+        K, C = len(self.times), self.poses.shape[1]
+        poses = np.ascontiguousarray(self.poses.transpose(1, 2, 0))           # (C, 3, K)
         if K == 1:
-            return np.repeat(self.poses[:1], len(t), axis=0)
-        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, K - 2)
-        t0, t1 = np.take(self.times, k), np.take(self.times, k + 1)
-        u = np.clip((t - t0) / np.maximum(t1 - t0, 1e-9), 0.0, 1.0)
+            return np.repeat(poses, len(t), axis=2)
+        k = np.searchsorted(self.times, t, side="right") - 1
+        np.clip(k, 0, K - 2, out=k)
+        t0 = np.take(self.times, k)
+        u = t - t0
+        u /= np.maximum(np.take(self.times, k + 1) - t0, 1e-9)
+        np.clip(u, 0.0, 1.0, out=u)
         kind = np.take(self.kinds, k)
-        exponents = np.ones((HOLD_SEG + 1, self.poses.shape[1]))    # per segment kind and joint
+        exponents = np.ones((C, HOLD_SEG + 1))    # per joint and segment kind
         for seg, exps in self.script.items():
-            exponents[seg] = exps
-        s = u[:, None] ** np.take(exponents, kind, axis=0)
-        c1, c2, c3 = np.take(EASE, kind, axis=0).T[:, :, None]
-        f = s * (c1 + s * (c2 + s * c3))
-        out = np.take(self.poses, k, axis=0)
-        out += np.take(np.diff(self.poses, axis=0), k, axis=0) * f[:, :, None]
+            exponents[:, seg] = exps
+        s = np.power(u, np.take(exponents, kind, axis=1))                   # (C, T)
+        c1, c2, c3 = np.take(EASE.T, kind, axis=1)
+        f = c3 * s
+        f += c2
+        f *= s
+        f += c1
+        f *= s
+        out = np.take(poses, k, axis=2)
+        step = np.take(np.diff(poses, axis=2), k, axis=2)
+        step *= f[:, None]
+        out += step
         if self.lift.any():
-            bump = np.where(kind == HOLD_SEG, 0.0, 4.0 * u * (1.0 - u))
-            out += np.take(self.lift, k, axis=0) * bump[:, None, None]
-        out[t < self.times[0]] = self.poses[0]
-        out[t > self.times[-1]] = self.poses[-1]
+            bump = 4.0 * u * (1.0 - u)
+            bump[kind == HOLD_SEG] = 0.0
+            lift = np.take(np.ascontiguousarray(self.lift.transpose(1, 2, 0)), k, axis=2)
+            lift *= bump
+            out += lift
+        out[..., t < self.times[0]] = poses[..., :1]
+        out[..., t > self.times[-1]] = poses[..., -1:]
         return out
 
 
-def build_track(events: list[StrokeEvent], idle: np.ndarray, delta: float, a: float,
-                script: dict[int, tuple[float, ...]], lift_travel: bool = True,
-                idle_level: np.ndarray | None = None) -> Track:
-    """Key frames of one limb from its events (sorted by time)."""
+@dataclass(frozen=True)
+class Strokes:
+    """One limb's strokes as arrays, sorted by time: the input of ``build_track``.
+
+    times (N,) s · types (N,) str · velocity (N,) 0..1 · el (N,) elasticity · down, diff (N, C, 3) degrees
+    """
+
+    times: np.ndarray
+    types: np.ndarray
+    velocity: np.ndarray
+    el: np.ndarray
+    down: np.ndarray
+    diff: np.ndarray
+
+    @classmethod
+    def of(cls, events: list[StrokeEvent], C: int) -> "Strokes":
+        return cls(np.array([e.time_s for e in events], dtype=np.float64), np.array([e.type for e in events], dtype=str),
+                   np.array([e.velocity for e in events], dtype=np.float64),
+                   np.array([e.el for e in events], dtype=np.float64),
+                   np.array([e.down for e in events]).reshape(-1, C, 3),
+                   np.array([e.diff for e in events]).reshape(-1, C, 3))
+
+
+def build_track(events: list[StrokeEvent] | Strokes, idle: np.ndarray, delta: float, a: float,
+                script: dict[int, tuple[float, ...]], lift_travel: bool = True) -> Track:
+    """Key frames of one limb from its events (sorted by time).
+
+    Every stroke gives its contact key and, up to the next stroke, the keys of the way there (see the
+    module docstring): one merged key (same type, overlapping), after + before (travel), or after, hover,
+    hover, before (a rest). Built for all strokes at once: each stroke owns up to five key slots.
+    """
     C = idle.shape[0]
-    times: list[float] = []
-    poses: list[np.ndarray] = []
-    kinds: list[int] = []
-    lifts: list[np.ndarray] = []
-    types: list[str] = []
-    diffs: list[np.ndarray] = []
     zero = np.zeros((C, 3))
-    current: list = ["", zero]
-
-    def key(t, pose, kind, lift=zero, owner=None):
-        times.append(t)
-        poses.append(pose)
-        kinds.append(kind)
-        lifts.append(lift)
-        e_own = owner if owner is not None else None
-        types.append(e_own.type if e_own is not None else current[0])
-        diffs.append(e_own.diff if e_own is not None else current[1])
-
-    if not events:
+    st = events if isinstance(events, Strokes) else Strokes.of(events, C)
+    N = len(st.times)
+    if N == 0:
         return Track(np.array([0.0]), idle[None].copy(), np.array([HOLD_SEG]), zero[None], script, ("",))
-    # every stroke's key poses before and after contact, (N, C, 3) each
-    down = np.array([e.down for e in events])
-    diff = np.array([e.diff for e in events])
-    vel = np.array([e.velocity for e in events])
+    t, vel, down, diff = st.times, st.velocity, st.down, st.diff
     befores = down + vel[:, None, None] * diff
-    afters = down + (vel * np.array([e.el for e in events]))[:, None, None] * diff
-    first = events[0]
-    t_start = first.time_s - delta
-    key(min(0.0, t_start - 0.5), idle, HOLD_SEG if t_start - 0.5 > 0.0 else TRAVEL_SEG)
-    if t_start - 0.5 > 0.0:
-        key(t_start - 0.5, idle, TRAVEL_SEG)
-    for i, e in enumerate(events):
-        nxt = events[i + 1] if i + 1 < len(events) else None
-        current[:] = [e.type, e.diff]
-        if i == 0:
-            key(e.time_s - delta, befores[0], DOWN_SEG, owner=e)
-        key(e.time_s, e.down, UP_SEG)
-        if nxt is None:
-            key(e.time_s + delta, afters[i], TRAVEL_SEG)
-            current[:] = ["", e.diff]   # back to idle: a move away from the piece
-            key(e.time_s + delta + 0.6, idle, HOLD_SEG)
-            break
-        gap = nxt.time_s - e.time_s
-        after, before = afters[i], befores[i + 1]
-        if gap < 2.0 * delta:
-            if nxt.type == e.type:
-                height = min(1.0, gap / (2.0 * delta)) * max(e.velocity * e.el, nxt.velocity)
-                key(e.time_s + 0.5 * gap, e.down + height * e.diff, DOWN_SEG, owner=nxt)
-                continue
-            t_after = e.time_s + 0.5 * (1.0 - a) * gap
-            t_before = nxt.time_s - 0.5 * (1.0 - a) * gap
-        else:
-            t_after, t_before = e.time_s + delta, nxt.time_s - delta
-        lift = _lift(after, before, e, nxt) if lift_travel else zero
-        if t_before - t_after > REST_GAP:
-            hover = nxt.down + HOVER * nxt.diff
-            key(t_after, after, TRAVEL_SEG, lift)
-            key(t_after + 0.45, hover, HOLD_SEG, owner=nxt)
-            key(t_before - 0.3, hover, TRAVEL_SEG, owner=nxt)
-            key(t_before, before, DOWN_SEG, owner=nxt)
-        else:
-            key(t_after, after, TRAVEL_SEG, lift)
-            key(t_before, before, DOWN_SEG, owner=nxt)
-    return Track(np.array(times), np.array(poses), np.array(kinds), np.array(lifts), script, tuple(types),
-                 np.array(diffs))
+    velel = vel * st.el
+    afters = down + velel[:, None, None] * diff
+    # per stroke i and its successor: what lies between them
+    nt = np.r_[t[1:], t[-1]]
+    gap = nt - t
+    last = np.zeros(N, dtype=bool)
+    last[-1] = True
+    nxt = np.minimum(np.arange(N) + 1, N - 1)
+    same = st.types[nxt] == st.types
+    close = (gap < 2.0 * delta) & ~last
+    merged = close & same
+    t_after = np.where(close, t + 0.5 * (1.0 - a) * gap, t + delta)
+    t_before = np.where(close, nt - 0.5 * (1.0 - a) * gap, nt - delta)
+    rest = ~last & ~merged & (t_before - t_after > REST_GAP)
+    travel = ~last & ~merged & ~rest
+    if lift_travel:
+        extra = np.maximum(0.0, TRAVEL_LIFT - np.minimum(velel, vel[nxt]))
+        lift = np.where((same | last)[:, None, None], 0.0, (extra * 0.5)[:, None, None] * (diff + diff[nxt]))
+    else:
+        lift = np.zeros_like(down)
+    height = np.minimum(1.0, gap / (2.0 * delta)) * np.maximum(velel, vel[nxt])
+    hover = down[nxt] + HOVER * diff[nxt]
 
+    # five key slots per stroke: [contact, then the way to the next stroke]
+    S = 5
+    k_t = np.zeros((N, S))
+    k_pose = np.zeros((N, S, C, 3))
+    k_kind = np.zeros((N, S), dtype=np.int64)
+    k_lift = np.zeros((N, S, C, 3))
+    k_owner = np.repeat(np.arange(N)[:, None], S, axis=1)   # whose type and diff the key carries
+    k_use = np.zeros((N, S), dtype=bool)
+    k_t[:, 0], k_pose[:, 0], k_kind[:, 0], k_use[:, 0] = t, down, UP_SEG, True
+    # merged: one key half way, nearer DOWN the shorter the gap, owned by the next stroke
+    m = merged
+    k_t[m, 1], k_pose[m, 1], k_kind[m, 1], k_owner[m, 1], k_use[m, 1] = \
+        (t + 0.5 * gap)[m], (down + height[:, None, None] * diff)[m], DOWN_SEG, nxt[m], True
+    # travel and rest: after (with the lift), then [hover, hover,] before of the next stroke
+    way = travel | rest
+    k_t[way, 1], k_pose[way, 1], k_kind[way, 1], k_lift[way, 1], k_use[way, 1] = \
+        t_after[way], afters[way], TRAVEL_SEG, lift[way], True
+    k_t[travel, 2], k_pose[travel, 2], k_kind[travel, 2], k_owner[travel, 2], k_use[travel, 2] = \
+        t_before[travel], befores[nxt][travel], DOWN_SEG, nxt[travel], True
+    r = rest
+    k_t[r, 2], k_pose[r, 2], k_kind[r, 2] = (t_after + 0.45)[r], hover[r], HOLD_SEG
+    k_t[r, 3], k_pose[r, 3], k_kind[r, 3] = (t_before - 0.3)[r], hover[r], TRAVEL_SEG
+    k_t[r, 4], k_pose[r, 4], k_kind[r, 4] = t_before[r], befores[nxt][r], DOWN_SEG
+    k_owner[r, 2:] = nxt[r, None]
+    k_use[r, 2:] = True
+    # the last stroke: after, then back to idle (a move away from the piece: no type, its diff)
+    k_t[-1, 1], k_pose[-1, 1], k_kind[-1, 1], k_use[-1, 1] = t[-1] + delta, afters[-1], TRAVEL_SEG, True
+    k_t[-1, 2], k_pose[-1, 2], k_kind[-1, 2], k_use[-1, 2] = t[-1] + delta + 0.6, idle, HOLD_SEG, True
 
-def _lift(after: np.ndarray, before: np.ndarray, e: StrokeEvent, nxt: StrokeEvent) -> np.ndarray:
-    """Extra raise during travel between different pieces, so the stick clears what lies between."""
-    if e.type == nxt.type:
-        return np.zeros_like(after)
-    lo = min(e.velocity * e.el, nxt.velocity)
-    extra = max(0.0, TRAVEL_LIFT - lo)
-    return extra * 0.5 * (e.diff + nxt.diff)
+    use = k_use.ravel()
+    owner = k_owner.ravel()[use]
+    type_of = st.types[owner].astype(object)
+    type_of[-1] = ""
+    # before the first stroke: idle (held, then a move in), then the first stroke's before
+    t_start = t[0] - delta
+    head_t = [min(0.0, t_start - 0.5)] + ([t_start - 0.5] if t_start - 0.5 > 0.0 else [])
+    head_kind = [HOLD_SEG if t_start - 0.5 > 0.0 else TRAVEL_SEG] + ([TRAVEL_SEG] if t_start - 0.5 > 0.0 else [])
+    n_head = len(head_t)
+    times = np.concatenate([head_t, [t_start], k_t.ravel()[use]])
+    poses = np.concatenate([np.repeat(idle[None], n_head, axis=0), befores[:1], k_pose.reshape(-1, C, 3)[use]])
+    kinds = np.concatenate([head_kind, [DOWN_SEG], k_kind.ravel()[use]])
+    lifts = np.concatenate([np.zeros((n_head + 1, C, 3)), k_lift.reshape(-1, C, 3)[use]])
+    types = ("",) * n_head + (str(st.types[0]),) + tuple(type_of)
+    diffs = np.concatenate([np.zeros((n_head, C, 3)), diff[:1], diff[owner]])
+    return Track(times, poses, kinds, lifts, script, types, diffs)
 
 
 def scalar_track(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
