@@ -223,12 +223,9 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
             contact = kit.beater_contact_angle()
             moving[f"beater.{pname}"] = _swung(_rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
                                                contact + (BEATER_REST_DEG - contact) * b)
-    n_kit = len(rest_parts)
-    entries = np.empty((n_kit, 16, T), dtype=np.float32)   # frame-last, the kit's parts
-    for i, name in enumerate(part_names[:n_kit]):
-        moving[name].entries(out=entries[i])
     part_world = np.empty((T, len(part_names), 4, 4), dtype=np.float32)
-    _transpose_into(part_world.reshape(T, -1)[:, :16 * n_kit], entries.reshape(-1, T))
+    for i, name in enumerate(part_names[:len(rest_parts)]):
+        moving[name].entries(out=part_world[:, i].reshape(T, 16))
     for side in ("L", "R"):
         part_world[:, part_names.index(f"stick.{side}")] = joint_world[:, sk.index(f"grip.{side}")]
 
@@ -239,22 +236,22 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     site_names = sorted({*(f"{s}.{side}" for s in ("stick_tip", "foot") for side in ("L", "R")),
                          *(f"beater.{side}" for side in beaters.values()), *(f"hit.{t}" for t in sites_def)})
     site_of = {name: i for i, name in enumerate(site_names)}
-    points = np.empty((len(site_names), 3, T), dtype=np.float32)     # frame-last, written to site_world at once
+    site_world = np.empty((T, len(site_names), 3), dtype=np.float32)
+    tip = np.zeros((16, 3), dtype=np.float32)    # a grip's 16 entries → its stick tip: origin − stick_tip · Y axis
+    tip[[3, 7, 11], [0, 1, 2]] = 1.0
+    tip[[1, 5, 9], [0, 1, 2]] = -p.stick_tip
     for side in ("L", "R"):
-        grip = joint_world[:, sk.index(f"grip.{side}")]
-        points[site_of[f"stick_tip.{side}"]] = (grip[:, :3, 3] - p.stick_tip * grip[:, :3, 1]).T
-        points[site_of[f"foot.{side}"]] = joint_world[:, sk.index(f"toe.{side}"), :3, 3].T
+        grip = joint_world[:, sk.index(f"grip.{side}")].reshape(T, 16)
+        np.matmul(grip, tip, out=site_world[:, site_of[f"stick_tip.{side}"]])
+        site_world[:, site_of[f"foot.{side}"]] = joint_world[:, sk.index(f"toe.{side}"), :3, 3]
     for pname, side in beaters.items():   # the face of the beater's head: BEATER_RADIUS to -Z of its centre
-        face = points[site_of[f"beater.{side}"]]
-        moving[f"beater.{pname}"].point(np.array([0.0, BEATER_LENGTH, 0.0]), out=face)
-        face[2] -= BEATER_RADIUS
+        moving[f"beater.{pname}"].point(np.array([0.0, BEATER_LENGTH, 0.0]), site_world[:, site_of[f"beater.{side}"]],
+                                        shift=(0.0, 0.0, -BEATER_RADIUS))
     for t, (name, local) in sites_def.items():
         if name is None:
-            points[site_of[f"hit.{t}"]] = local[:, None]
+            site_world[:, site_of[f"hit.{t}"]] = local
         else:
-            moving[name].point(local, out=points[site_of[f"hit.{t}"]])
-    site_world = np.empty((T, len(site_names), 3), dtype=np.float32)
-    _transpose_into(site_world.reshape(T, -1), points.reshape(-1, T))
+            moving[name].point(local, out=site_world[:, site_of[f"hit.{t}"]])
 
     return Motion(
         frame_times=times,
@@ -281,42 +278,32 @@ def _event_table(perf: Performance) -> np.ndarray:
 @dataclass(frozen=True)
 class _Linear:
     """A part's world transforms over T frames, linear in a few values per frame:
-    ``M(t) = K[0] + sum_b v[b, t] K[b + 1]``.
+    ``M(t) = K[0] + sum_b v[t, b] K[b + 1]``, i.e. ``[1, v[t]] @ K`` — one matrix product writes every frame.
 
-    K : (B + 1, 4, 4) transforms (metres); v : (B, T) values per frame
+    K : (B + 1, 4, 4) transforms (metres); V : (T, B + 1) float32, [1, v_1 … v_B] per frame
     """
 
     K: np.ndarray
-    v: np.ndarray
+    V: np.ndarray
 
     def entries(self, out: np.ndarray) -> None:
-        """The transforms' 16 entries (row-major) per frame into ``out`` (16, T)."""
-        _combine(self.K.reshape(len(self.K), 16), self.v, out)
+        """The transforms' 16 entries (row-major) per frame into ``out`` (T, 16) float32 (rows may be strided)."""
+        np.matmul(self.V, self.K.reshape(len(self.K), 16).astype(np.float32), out=out)
 
-    def point(self, local: np.ndarray, out: np.ndarray) -> None:
-        """Where a point (3,) fixed in the part lies, into ``out`` (3, T), metres."""
-        _combine(self.K[:, :3, :3] @ local + self.K[:, :3, 3], self.v, out)
-
-
-def _combine(K: np.ndarray, v: np.ndarray, out: np.ndarray) -> None:
-    """``K[0] + sum_b v[b] K[b + 1]`` per frame: K (B + 1, N), v (B, T) → out (N, T); rows whose K[1:] are
-    all zero are the constant K[0]."""
-    live = np.any(K[1:] != 0.0, axis=0)
-    out[~live] = K[0, ~live, None]
-    rows = np.multiply.outer(K[1, live], v[0])
-    for b in range(1, len(v)):
-        rows += np.multiply.outer(K[b + 1, live], v[b])
-    rows += K[0, live, None]
-    out[live] = rows
+    def point(self, local: np.ndarray, out: np.ndarray, shift=(0.0, 0.0, 0.0)) -> None:
+        """Where a point (3,) fixed in the part lies (plus a world ``shift``), into ``out`` (T, 3) float32."""
+        k = self.K[:, :3, :3] @ local + self.K[:, :3, 3]
+        k[0] += shift
+        np.matmul(self.V, k.astype(np.float32), out=out)
 
 
-TRANSPOSE_BLOCK = 512   # frames per step of a frame-last → frame-first copy: both sides stay in cache
-
-
-def _transpose_into(out: np.ndarray, rows: np.ndarray) -> None:
-    """``out[:] = rows.T`` for rows (N, T) → out (T, N), a block of frames at a time."""
-    for f0 in range(0, rows.shape[1], TRANSPOSE_BLOCK):
-        out[f0:f0 + TRANSPOSE_BLOCK] = rows[:, f0:f0 + TRANSPOSE_BLOCK].T
+def _values(*rows: np.ndarray) -> np.ndarray:
+    """(T, B + 1) float32 [1, rows…] from B rows (T,)."""
+    V = np.empty((len(rows[0]), len(rows) + 1), dtype=np.float32)
+    V[:, 0] = 1.0
+    for b, row in enumerate(rows, start=1):
+        V[:, b] = row
+    return V
 
 
 def _swung(rest: np.ndarray, deg: np.ndarray) -> _Linear:
@@ -327,7 +314,7 @@ def _swung(rest: np.ndarray, deg: np.ndarray) -> _Linear:
     K[0, :3, 1:3] = 0.0
     K[1, :3, 1], K[1, :3, 2] = rest[:3, 1], rest[:3, 2]      # × cos
     K[2, :3, 1], K[2, :3, 2] = rest[:3, 2], -rest[:3, 1]     # × sin
-    return _Linear(K, np.stack([np.cos(rad), np.sin(rad)]))
+    return _Linear(K, _values(np.cos(rad), np.sin(rad)))
 
 
 def _lifted(rest: np.ndarray, lift: np.ndarray) -> _Linear:
@@ -335,7 +322,7 @@ def _lifted(rest: np.ndarray, lift: np.ndarray) -> _Linear:
     K = np.zeros((2, 4, 4))
     K[0] = rest
     K[1, :3, 3] = rest[:3, 1]
-    return _Linear(K, lift[None])
+    return _Linear(K, _values(lift))
 
 
 _ONE1 = np.ones((1, 3))
