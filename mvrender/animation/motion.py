@@ -117,7 +117,9 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     sk = lib.skeleton
     T = len(times)
     params = kit.params
-    angles = np.empty((len(sk.names), 3, T))      # (J, 3, T) degrees, frame-last: every write is contiguous
+    # (J, 3, T) degrees, frame-last so every write is contiguous; float32, the precision FK works in (the
+    # tracks are sampled in float64 and rounded once, here)
+    angles = np.empty((len(sk.names), 3, T), dtype=np.float32)
     angles[:] = lib.base[:, :, None]
     ev_times = np.array([e.time_s for e in perf.events])
     ev_types = [e.type for e in perf.events]
@@ -208,7 +210,10 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
         rest = np.stack([lib.base[sk.index("neck")], lib.base[sk.index("head")]])
         hn = head_follow(ev_times[hand_idx], poses, rest, times)
         angles[[sk.index("neck"), sk.index("head")]] = hn.transpose(1, 2, 0)
-    angles[sk.index("neck"), 0] += beat_nod(perf.beats, perf.beat_strength, times)
+        neck_pitch = hn[:, 0, 0]
+    else:
+        neck_pitch = lib.base[sk.index("neck"), 0]
+    angles[sk.index("neck"), 0] = neck_pitch + beat_nod(perf.beats, perf.beat_strength, times)
 
     joint_world = forward_kinematics(sk.parents, sk.offsets, angles.transpose(2, 0, 1), dtype=np.float32)
 
