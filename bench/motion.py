@@ -2,7 +2,7 @@
 
 Prints, for the longest corpus file, the time to compute the Motion at 60 fps (read + limb assignment +
 strokes + FK + sites; the pose library is loaded from its cache and not counted) divided by the time
-mido takes to parse the file, measured side by side in one run (best of N each). Target: <= 2x.
+mido takes to parse the file, measured side by side in one run (alternating, best of 7 each). Target: <= 2x.
 Then the same work stage by stage (each timed on its own, best of N), to show where the time goes.
 """
 
@@ -24,6 +24,9 @@ from mvrender.animation.poses import pose_library
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 
 
+ROUNDS = 7   # each side is timed this many times, alternating, and the best of each is kept
+
+
 def best(fn, n):
     times = []
     for _ in range(n):
@@ -31,6 +34,16 @@ def best(fn, n):
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+def interleaved(a, b, n):
+    """Best times of ``a`` and of ``b`` over n rounds that run one after the other, so that both see the
+    same machine load."""
+    ta, tb = [], []
+    for _ in range(n):
+        ta.append(best(a, 1))
+        tb.append(best(b, 1))
+    return min(ta), min(tb)
 
 
 def main() -> int:
@@ -44,8 +57,7 @@ def main() -> int:
         reading = read_performance(path, kit, "optimal")
         animate(reading, kit, frame_times(reading.performance.duration_s, 60.0), lib)
 
-    t_mido = best(lambda: mido.MidiFile(path), 5)
-    t_engine = best(engine, 3)
+    t_mido, t_engine = interleaved(lambda: mido.MidiFile(path), engine, ROUNDS)
     reading = read_performance(path, kit, "optimal")
     n = len(frame_times(reading.performance.duration_s, 60.0))
     print(f"file: {path.name} ({reading.performance.duration_s:.1f} s, {len(reading.performance.events)} events,"
