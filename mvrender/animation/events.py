@@ -53,3 +53,23 @@ class DrumEvent:
             raise ValueError(f"DrumEvent.note must be in 0..127, got {self.note}")
         if not self.type or not self.type.isupper():
             raise ValueError(f"DrumEvent.type must be an upper-case event type, got {self.type!r}")
+
+    @classmethod
+    def many(cls, time_s: list[float], types: list[str], velocity01: list[float], notes: list[int],
+             sources: list[str]) -> list["DrumEvent"]:
+        """Events from parallel lists, all checked as ``__post_init__`` checks one, but at a fraction of
+        the cost of one constructor call each (a long song has tens of thousands of events). When one
+        fails a check, the constructor is called for the events in order, so the same error is raised."""
+        if not (all(t >= 0.0 for t in time_s) and all(0.0 < v <= 1.0 for v in velocity01)
+                and all(0 <= n <= 127 for n in notes) and all(t and t.isupper() for t in set(types))):
+            return [cls(*args) for args in zip(time_s, types, velocity01, notes, sources)]
+        new, out = object.__new__, []
+        for args in zip(time_s, types, velocity01, notes, sources):
+            e = new(cls)
+            e.__dict__.update(zip(_FIELDS, args))    # frozen: set once, here, as the constructor would
+            out.append(e)
+        return out
+
+
+_FIELDS = ("time_s", "type", "velocity01", "note", "source")
+assert tuple(DrumEvent.__dataclass_fields__) == _FIELDS and not hasattr(DrumEvent, "__slots__")

@@ -112,6 +112,7 @@ less than the type's minTimeGap ago (then the other foot, when free).
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -135,7 +136,9 @@ W_SPEED = 5.0                  # × (required time / available time - 1) on top 
 FOOT_SWITCH_DIST = 0.25        # "distance" between two different foot event types (pedals), metres
 V_FOOT_MAX = 1.5               # m/s a foot moves between pedals
 MAX_LAG = 64                   # cap on the remembered lag of the other hand (exactness limit)
-DP_CHUNK = 512                 # groups whose state-independent costs are computed together
+DP_CHUNK = 512                 # groups whose state-independent costs are computed together, at most ...
+DP_CHUNK_FLOATS = 15 * 1024    # ... and fewer, so that no chunk array holds more numbers than this
+                               # (numpy maps arrays over 128 KiB afresh, page faults and all)
 
 HAND_NAMES = ("L", "R")        # limb index 0 = left, 1 = right
 FOOT_NAMES = ("LF", "RF")
@@ -150,7 +153,7 @@ class Assignment:
     cost: float = 0.0                      # optimal: total cost; others 0
 
 
-@dataclass
+@dataclass(slots=True)
 class _Ev:
     index: int                  # position in the input
     time: float
@@ -171,24 +174,24 @@ def assign_limbs(events: Sequence[DrumEvent], kit: Kit, method: str = "optimal")
     dropped: list[tuple[int, str]] = []
     hands: list[_Ev] = []
     feet: list[_Ev] = []
-    options: dict[str, tuple] = {}
+    kinds: dict[str, tuple] = {}   # event type → (kit type or None, is a hand event, allowed, pref, minTimeGap)
     for i, e in enumerate(events):
-        t = kit.resolve(e.type)
-        if t is None:
-            dropped.append((i, f"{e.type} at {e.time_s:.3f} s: not in kit {kit.name!r}"))
-            continue
-        spec = kit.events[t]
-        if t not in options:
-            options[t] = _limb_options(kit, t)
-        is_hand, allowed, pref = options[t]
+        kind = kinds.get(e.type)
+        if kind is None:
+            t = kit.resolve(e.type)
+            kind = kinds[e.type] = (t, False, (), 0, 0.0) if t is None else (
+                t, *_limb_options(kit, t), float(kit.events[t].min_time_gap))
+        t, is_hand, allowed, pref, mtg = kind
         if not allowed:
-            dropped.append((i, f"{t} at {e.time_s:.3f} s: the kit gives it no limbs"))
+            dropped.append((i, f"{e.type} at {e.time_s:.3f} s: not in kit {kit.name!r}" if t is None else
+                            f"{t} at {e.time_s:.3f} s: the kit gives it no limbs"))
             continue
-        ev = _Ev(i, float(e.time_s), t, float(e.velocity01), int(e.note), allowed, pref,
-                 float(spec.min_time_gap))
-        (hands if is_hand else feet).append(ev)
-    hands.sort(key=lambda x: (x.time, x.index))
-    feet.sort(key=lambda x: (x.time, x.index))
+        (hands if is_hand else feet).append(_Ev(i, float(e.time_s), t, float(e.velocity01), int(e.note),
+                                                allowed, pref, mtg))
+    for evs in (hands, feet):
+        times = [ev.time for ev in evs]
+        if not all(map(operator.le, times, times[1:])):   # (input order is time order, as a rule)
+            evs.sort(key=lambda x: (x.time, x.index))
 
     cost = 0.0
     hand_groups = _polyphony(hands, "hand", HAND_NAMES, dropped)
@@ -261,7 +264,7 @@ def _polyphony(evs: list[_Ev], kind: str, names: tuple[str, str], dropped: list)
     """Groups of simultaneous events, at most two each and playable by two different limbs."""
     out = []
     for g in _groups(evs):
-        if len(g) <= 2 and _feasible(g):
+        if len(g) == 1 or (len(g) == 2 and _feasible(g)):   # (a single event has its limbs)
             out.append(g)
             continue
         ranked = sorted(g, key=lambda x: (-x.vel, x.note, x.index))
@@ -372,6 +375,16 @@ def _feet_greedy(groups) -> list[int]:
     last = [-math.inf, -math.inf]
     out = []
     for g in groups:
+        if len(g) == 1:  # as below, when no other foot is taken
+            ev = g[0]
+            f = ev.pref if ev.pref in ev.allowed else ev.allowed[0]
+            if ev.time - last[f] < ev.mtg:
+                rest = [x for x in ev.allowed if x != f and ev.time - last[x] >= ev.mtg]
+                if rest:
+                    f = rest[0]
+            last[f] = ev.time
+            out.append(f)
+            continue
         used: dict[int, int] = {}
         for j in sorted(range(len(g)), key=lambda j: len(g[j].allowed)):  # forced feet first
             ev = g[j]
@@ -458,17 +471,24 @@ def _mismatch(p: float, s1: float, s2: float) -> float:
 
 
 def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int], float]:
-    """Exact minimum-cost limb assignment of groups of ≤ 2 simultaneous events (see module doc)."""
+    """Exact minimum-cost limb assignment of groups of ≤ 2 simultaneous events (see module doc).
+
+    The costs of all states, C (2, P), are carried from group to group. A one-note group (the usual
+    case) is a handful of whole-array operations on C: every term that does not depend on the state
+    (travel, pair, preferred-hand and crossing costs) comes precomputed, per chunk of groups, from
+    :func:`_single_terms`, already broadcast to C's shape. A two-note group is worked out directly.
+    """
     D, REQ, PF, CR, PM = tb.D, tb.REQ, tb.PF, tb.CR, tb.PM
     K1 = D.shape[0]
     NONE = K1 - 1
     evs, _ = _flat(groups)
     n, G = len(evs), len(groups)
-    ty = np.array([tb.index[ev.type] for ev in evs], dtype=np.int64)
-    gt = np.array([g[0].time for g in groups])
-    t = np.repeat(gt, [len(g) for g in groups])     # every event at its group's time
-    starts = np.cumsum([0] + [len(g) for g in groups[:-1]])
     sizes = [len(g) for g in groups]
+    ty = np.array([tb.index[ev.type] for ev in evs], dtype=np.int64)
+    gtl = [g[0].time for g in groups]
+    gt = np.array(gtl)
+    t = np.repeat(gt, sizes)                        # every event at its group's time
+    starts = np.cumsum([0] + sizes[:-1])
 
     # M: most events within the longest move time H (exactness of the lag window)
     H = float(REQ.max())
@@ -480,24 +500,26 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
 
     inf = np.inf
     C = np.full((2, P), inf)
+    C_next, C_other = np.empty_like(C), np.empty_like(C)   # work arrays of the one-note step
     OT = np.empty(P, dtype=np.int64)
     OT[M:] = np.arange(K1)
     OTIME = np.full((2, P), -inf)
     pred = [(0, 0)] * G     # per group and hand that played its last note: the state it came from
-    merged = np.zeros((G, 2), dtype=bool)
-    mergek = np.full(G, -1, dtype=np.int64)
-    tyl, tyPl = ty.tolist(), tyP.tolist()
-    sizes_a = np.array(sizes)
+    merged: dict[tuple[int, int], int] = {}  # (group, hand) → the type whose state took lag M there
+    tyl = ty.tolist()
     sgn = (-1.0, 1.0)
     use_pair = w_pair > 0.0
+    chunk = max(16, min(DP_CHUNK, DP_CHUNK_FLOATS // (2 * P)))   # groups per (groups, 2, P) array
     chunk_start = chunk_end = 0
 
-    mism = _mismatch
-    K = K1 - 1   # mismatch of the pair (a, b) played by hands (la, lb): MM[a][b][la][lb]
-    MM = [[[[mism(PM[a][b], sgn[la], sgn[lb]) for lb in (0, 1)] for la in (0, 1)] for b in range(K)]
-          for a in range(K)]
+    K = K1 - 1   # mismatch of the pair (a, b) played by hands (la, lb): MM[a, b, la, lb]
+    PMa = np.array(PM, dtype=np.float64).reshape(K, K)[:, :, None, None]
+    s = np.array(sgn)
+    MMa = (np.abs(s[:, None] - PMa) + np.abs(s[None, :] + PMa)) * 0.25 - (1.0 - np.abs(PMa)) * 0.5
+    MM = MMa.tolist()
     REQ_to, MOVE_to = REQ.T.copy(), (W_MOVE * D).T.copy()    # row b: from every type to b
-    CR_by_hand = np.stack([CR, CR.T], axis=1)                 # [b, h]: b played by hand h, vs the other's
+    step = dict(starts=starts, sizes=np.array(sizes), ty=ty, tyP=tyP, tP=tP, gt=gt, M=M, PF=PF, CR=CR,
+                CRT=CR.T.copy(), REQ_to=REQ_to, MOVE_to=MOVE_to, MM=MMa, rho=rho, w_pair=w_pair)
 
     def travel1(a, b, dt):
         r = REQ[a, b]
@@ -521,7 +543,7 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
     def within(b1, b2, h_new):  # b1 on 1-h_new, b2 on h_new, Δt = 0
         if not use_pair:
             return 0.0
-        return w_pair * mism(PM[b1][b2], sgn[1 - h_new], sgn[h_new])
+        return w_pair * _mismatch(PM[b1][b2], sgn[1 - h_new], sgn[h_new])
 
     def cross(l_type, r_type):
         return CR[l_type, r_type]
@@ -540,54 +562,47 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
 
     t_types = -inf       # the latest time a type state holds (OTIME[:, M:]); H before now, no penalty is left
     for g in range(1, G):
-        ps, pn = int(starts[g - 1]), sizes[g - 1]
-        el = ps + pn - 1
-        a, ta = tyl[el], gt[g - 1]
-        s, nn = int(starts[g]), sizes[g]
-        tp = gt[g]
-        dt_same = tp - ta
-        w = rho ** dt_same
-        if pn == 1:
-            prev_of = lambda h: [(a, h)]  # noqa: E731
-        else:
-            pa = tyl[el - 1]
-            prev_of = lambda h: [(pa, 1 - h), (a, h)]  # noqa: E731
-        if nn == 1:
+        if sizes[g] == 1:
             if g >= chunk_end:  # the state-independent terms of the next groups, all at once
-                chunk_end = min(G, g + DP_CHUNK)
-                lag_travel, lag_cross = _lag_terms(np.arange(g, chunk_end), starts, sizes_a, ty, tyP, tP, gt, M,
-                                                   REQ_to, MOVE_to, CR_by_hand)
-                chunk_start = g
+                chunk_start, chunk_end = g, min(G, g + chunk)
+                travel, other, same, leave_k, leave_t = _single_terms(chunk_start, chunk_end, **step)
             j = g - chunk_start
-            b = tyl[s]
-            ts = travel1(a, b, dt_same)
-            same = np.array([[ts + PF[b, 0] + pair_between(prev_of(0), [(b, 0)], w)],
-                             [ts + PF[b, 1] + pair_between(prev_of(1), [(b, 1)], w)]])
-            other = np.array([[PF[b, 1] + pair_between(prev_of(0), [(b, 1)], w) + CR[a, b]],
-                              [PF[b, 0] + pair_between(prev_of(1), [(b, 0)], w) + CR[b, a]]])
-            Csame = C + (same + lag_cross[j])
-            Cother = C + lag_travel[j]
+            # the other hand plays the note: it travels from where the state says it is
+            np.add(C, travel[j], out=C_other)
+            tp = gtl[g]
             if tp - t_types < H:  # some type state is recent enough for a penalty (the lag cap)
-                Cother[:, M:] = C[:, M:] + travel_vec(b, tp - OTIME[:, M:], np.arange(K1))
-            Cother += other
-            i1, i0 = Cother.argmin(axis=1).tolist()
-            last = Csame[:, M - 1].tolist()
-            Csame[:, 1:M] = Csame[:, :M - 1]      # the other hand's last note is one more behind
-            Csame[0, 0] = Cother[1, i0]
-            Csame[1, 0] = Cother[0, i1]
+                C_other[:, M:] = C[:, M:] + travel_vec(tyl[starts[g]], tp - OTIME[:, M:], np.arange(K1))
+            np.add(C_other, other[j], out=C_other)
+            i1, i0 = C_other.argmin(axis=1).tolist()
+            # the same hand plays it: the other hand's last note is one more behind
+            np.add(C, same[j], out=C_next)
+            last = C_next.item(0, M - 1), C_next.item(1, M - 1)
+            C_next[:, 1:M] = C_next[:, :M - 1]
+            C_next[0, 0] = C_other.item(1, i0)
+            C_next[1, 0] = C_other.item(0, i1)
             pred[g] = (P + i0, i1)
-            k = tyPl[el]
+            k = leave_k[j]    # the type of the note that leaves the lag window (to lag M)
             if k != NONE:
                 col = M + k
                 for h in (0, 1):
-                    if last[h] < Csame[h, col]:
-                        Csame[h, col] = last[h]
-                        OTIME[h, col] = tP[el]
-                        t_types = max(t_types, tP[el])
-                        merged[g, h] = True
-                        mergek[g] = k
-            C = Csame
+                    if last[h] < C_next.item(h, col):
+                        C_next[h, col] = last[h]
+                        OTIME[h, col] = leave_t[j]
+                        t_types = max(t_types, leave_t[j])
+                        merged[g, h] = k
+            C, C_next = C_next, C
         else:
+            ps, pn = int(starts[g - 1]), sizes[g - 1]
+            el = ps + pn - 1
+            a, ta = tyl[el], gt[g - 1]
+            s, tp = int(starts[g]), gt[g]
+            dt_same = tp - ta
+            w = rho ** dt_same
+            if pn == 1:
+                prev_of = lambda h: [(a, h)]  # noqa: E731
+            else:
+                pa = tyl[el - 1]
+                prev_of = lambda h: [(pa, 1 - h), (a, h)]  # noqa: E731
             OT[:M] = tyP[el:el + M][::-1]
             OTIME[:, :M] = tP[el:el + M][::-1]
             dt_o = tp - OTIME
@@ -632,7 +647,7 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
             h, p = divmod(pred[g][h], P)
         elif p < M:
             p -= 1
-        elif merged[g, h] and p == M + mergek[g]:
+        elif merged.get((g, h)) == p - M:
             p = M - 1
     return limb, total
 
@@ -643,24 +658,56 @@ def _travel_from(move: np.ndarray, req: np.ndarray, dt: np.ndarray) -> np.ndarra
     return move + np.where(dt < req, W_TOO_FAST + W_SPEED * (req / dt - 1.0), 0.0)
 
 
-def _lag_terms(gs, starts, sizes, ty, tyP, tP, gt, M, REQ_to, MOVE_to, CR_by_hand):
-    """The cost terms of groups ``gs`` (N,) that do not depend on the search's state, as if each were one
-    note (b = its first), for every state (P = M + K + 1 states of the other hand):
+def _single_terms(g0, g1, *, starts, sizes, ty, tyP, tP, gt, M, PF, CR, CRT, REQ_to, MOVE_to, MM, rho,
+                  w_pair):
+    """The cost terms of groups g0 … g1-1 that do not depend on the search's state, as if each were one
+    note (b = its first), for every state (2 hands × P = M + K + 1 positions of the other hand):
 
-    travel : (N, P) the other hand's travel to b, from the note a lag state remembers (lag 1 … M) or, for
+    travel : (N, 2, P) the other hand's travel to b, from the note a lag state remembers (lag 1 … M) or, for
              a type state, from that type long enough ago for no penalty
-    cross  : (N, 2, P) the crossing cost after b is played by hand 0 or 1 next to the other hand's note
+    other  : (N, 2, P) its preferred-hand, pair and crossing costs (per hand that played the previous note)
+    same   : (N, 2, P) the same hand's travel, preferred-hand, pair and crossing costs
+    leave_k, leave_t : (N,) lists, type and time of the note that leaves the lag window (to lag M)
+
+    Each number is the sum that a step-by-step evaluation gives, term by term in the same order, so
+    the search's result does not depend on the chunking.
     """
-    K1 = MOVE_to.shape[0]
-    el = starts[gs - 1] + sizes[gs - 1] - 1                 # each previous group's last note
+    N, K1 = g1 - g0, MOVE_to.shape[0]
+    P = M + K1
+    el = starts[g0:g1] - 1                                  # each previous group's last note
+    a, b = ty[el], ty[el + 1]
+    tg = gt[g0:g1]
+    dt = tg - gt[g0 - 1:g1 - 1]
     window = el[:, None] + np.arange(M - 1, -1, -1)         # lag 1 … M, as indices into tyP / tP
-    b = ty[starts[gs]][:, None]
-    types = np.concatenate([tyP[window], np.broadcast_to(np.arange(K1), (len(gs), K1))], axis=1)
-    travel = np.concatenate([_travel_from(MOVE_to[b, tyP[window]], REQ_to[b, tyP[window]],
-                                          gt[gs][:, None] - tP[window]),
-                             np.broadcast_to(MOVE_to[b[:, 0]], (len(gs), K1))], axis=1)
-    cross = CR_by_hand[b, :, types].transpose(0, 2, 1)
-    return travel, cross
+    ab = (b * K1)[:, None] + tyP[window]                    # (from, b) pairs, into the (K1, K1) tables
+
+    travel = np.empty((N, 2, P))
+    travel[:, :, :M] = _travel_from(MOVE_to.take(ab), REQ_to.take(ab), tg[:, None] - tP[window])[:, None]
+    travel[:, :, M:] = MOVE_to[b][:, None]
+
+    # pair(prev, b) per hand h of the previous group's last note and hand x of b: pair[:, h, x]
+    if w_pair > 0.0:
+        w = np.array([rho ** d for d in dt.tolist()])
+        tot = MM[a, b]
+        two = sizes[g0 - 1:g1 - 1] == 2                  # a previous group of two: (its first, 1-h) too
+        if two.any():
+            tot = np.where(two[:, None, None], MM[ty[el - 1], b][:, ::-1] + tot, tot)
+        pair = w_pair * w[:, None, None] * tot / np.where(two, 2.0, 1.0)[:, None, None]
+        pair[w < 1e-9] = 0.0
+    else:
+        pair = np.zeros((N, 2, 2))
+
+    PFb = PF[b]
+    ts = _travel_from(MOVE_to[b, a], REQ_to[b, a], dt)      # the same hand, from a to b
+    fixed = ts[:, None] + PFb + pair[:, (0, 1), (0, 1)]
+    same = np.empty((N, 2, P))                              # + crossing: b by hand 0 (1) vs the other's note
+    np.add(fixed[:, :1], CR.take(ab), out=same[:, 0, :M])
+    np.add(fixed[:, 1:], CRT.take(ab), out=same[:, 1, :M])
+    np.add(fixed[:, :1], CR[b], out=same[:, 0, M:])
+    np.add(fixed[:, 1:], CRT[b], out=same[:, 1, M:])
+    other = np.empty((N, 2, P))
+    other[:] = (PFb[:, ::-1] + pair[:, (0, 1), (1, 0)] + np.stack([CR[a, b], CR[b, a]], axis=1))[:, :, None]
+    return travel, other, same, tyP[el].tolist(), tP[el].tolist()
 
 
 # ---- scoring any assignment with the optimal method's cost ------------------------------------

@@ -1,7 +1,9 @@
 """Read a Standard MIDI File into drum events, in seconds.
 
 Chunks are split here (unknown chunk types are skipped, as the SMF specification says); track events
-are decoded one by one with mido's message helpers, so every problem can name its byte offset.
+are decoded one by one with mido's message helpers, so every problem can name its byte offset. Long
+tracks are first decoded vectorised (``_scan_track``), which leaves anything unusual, every error
+included, to the event-by-event decoder: the results, warnings and errors are the same either way.
 Ticks become seconds once, here, through the merged tempo map (or directly for SMPTE division);
 nothing downstream sees ticks. Channels are reported 1-based, times in seconds, velocities in 0..1.
 
@@ -25,9 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
-import mido
 import numpy as np
-from mido.messages.specs import SPEC_BY_STATUS
 from mido.midifiles.meta import build_meta_message
 
 from ..errors import KitError, MidiError
@@ -38,6 +38,7 @@ DEFAULT_TEMPO_US = 500_000                       # 120 bpm
 SMPTE_FPS = {-24: 24.0, -25: 25.0, -29: 30000 / 1001, -30: 30.0}
 TD11_ONLY_NOTES = frozenset({22, 26})            # hi-hat edge notes only the Roland TD-11 sends
 GM_DRUM_CHANNEL = 9                              # 0-based (channel 10)
+SCAN_MIN_BYTES = 1024                            # tracks this long are decoded vectorised (_scan_track)
 MAX_DURATION_S = 24 * 3600.0                     # longer means corrupt delta times
 _TYPE_RE = re.compile(r"[A-Z][A-Z0-9_]*")
 
@@ -116,13 +117,14 @@ class MidiRead:
 
 @dataclass
 class _Track:
-    """One MTrk, decoded. Each event carries ``key`` = (tick, track, position) for a stable merge."""
+    """One MTrk, decoded. Each event carries ``key`` = (tick, track, position) for a stable merge; the
+    note and CC4 tables hold the key as their first three columns (int64, in key order)."""
 
     index: int
     name: str = ""
     end_tick: int = 0
-    notes: list = field(default_factory=list)     # (key, channel0, note, velocity), velocity > 0
-    cc4: list = field(default_factory=list)       # (key, channel0, value)
+    notes: np.ndarray = field(default_factory=lambda: _rows([], 6))  # (N, 6) key, channel0, note, velocity > 0
+    cc4: np.ndarray = field(default_factory=lambda: _rows([], 5))    # (N, 5) key, channel0, value
     tempos: list = field(default_factory=list)    # (key, microseconds per quarter)
     meters: list = field(default_factory=list)    # (key, numerator, denominator)
     drum_parts: list = field(default_factory=list)  # (key, channel0 or None for reset, is_drum)
@@ -231,10 +233,23 @@ def _parse_file(path: str, log) -> tuple[int, int, list[_Track]]:
     return fmt, division, tracks
 
 
+def _rows(rows: list, width: int) -> np.ndarray:
+    """A (N, width) int64 table from a list of N tuples."""
+    return np.array(rows, dtype=np.int64).reshape(-1, width)
+
+
 def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: str, log) -> _Track:
-    """Decode one MTrk body data[pos:end] (offsets in errors are file offsets)."""
+    """Decode one MTrk body data[pos:end] (offsets in errors are file offsets).
+
+    Long tracks are first tried with :func:`_scan_track` (vectorised); whatever it does not take (anything
+    unusual, every error included) is decoded here event by event, which is the reference behaviour.
+    """
+    if end - pos >= SCAN_MIN_BYTES:
+        tr = _scan_track(data, pos, end, index, log)
+        if tr is not None:
+            return tr
     tr, tick, status, n = _Track(index), 0, None, 0
-    notes, cc4 = tr.notes, tr.cc4
+    notes, cc4 = [], []
     body, base = data[pos:end], pos      # indexing past the chunk raises IndexError
     size, at = len(body), 0
     while at < size:
@@ -263,9 +278,9 @@ def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: s
                                     f"(track {index})", path=path)
                 # decoded by hand: mido's Message objects cost 8 µs each here
                 if kind == 0x90 and d1 > 0:
-                    notes.append(((tick, index, n), status & 0x0F, d0, d1))
+                    notes.append((tick, index, n, status & 0x0F, d0, d1))
                 elif kind == 0xB0 and d0 == 4:
-                    cc4.append(((tick, index, n), status & 0x0F, d1))
+                    cc4.append((tick, index, n, status & 0x0F, d1))
             elif byte == 0xFF or byte == 0xF0 or byte == 0xF7:
                 if byte == 0xFF:
                     kind, at = body[at + 1], at + 2
@@ -294,8 +309,130 @@ def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: s
                                 f"(bad track length)", path=path) from None
             log(f"track {index}: dropped the event cut off at byte {base + start}")
             break
-    tr.end_tick = tick
+    tr.end_tick, tr.notes, tr.cc4 = tick, _rows(notes, 6), _rows(cc4, 5)
     return tr
+
+
+def _scan_track(data: bytes, pos: int, end: int, index: int, log) -> _Track | None:
+    """Decode one MTrk body data[pos:end] as :func:`_parse_track` does, vectorised; None if the track has
+    anything this does not handle: an error or a cut-off event anywhere, running status after a
+    program change or channel pressure (one data byte), or a number longer than 4 bytes.
+
+    The one sequential part is finding where each event starts: the length that an event starting at
+    a byte would have is worked out for all bytes at once (0 for meta and sysex events, whose lengths
+    are read one by one in :func:`_special_event`), then a short loop hops from event to event.
+    """
+    body = data[pos:end]
+    size = len(body)
+    u = np.frombuffer(body + bytes(8), dtype=np.uint8)    # zeros past the end: such events overrun
+    hi = u >= 0x80
+    h0 = hi[:size]                                         # delta-time bytes 1, 2, 3 continue
+    h1 = h0 & hi[1:size + 1]
+    h2 = h1 & hi[2:size + 2]
+    dlen = h0.view(np.uint8) + h1.view(np.uint8) + h2.view(np.uint8) + np.uint8(1)
+    first = u[1:size + 1].copy()                           # the byte after the delta time
+    longer = np.flatnonzero(h0)
+    first[longer] = u[longer + dlen[longer]]
+    two = (first < 0x80) | ((first >= 0xC0) & (first < 0xE0))   # running status, or one data byte
+    length = dlen + np.uint8(3) - two.view(np.uint8)      # delta, status and data bytes
+    length[first >= 0xF0] = 0                              # meta, sysex or illegal: looked at one by one
+    if h2.any():
+        length[h2 & hi[3:size + 3]] = 0                    # a delta time longer than 4 bytes
+    hop = length.tobytes() + bytes(8)                      # zeros past the end stop the hops
+
+    starts = bytearray(size)                               # 1 at every event's first byte
+    special = []                                           # (start, status byte, meta type, payload)
+    at = 0
+    while True:
+        while step := hop[at]:
+            starts[at] = 1
+            at += step
+        if at >= size:
+            break
+        ev = _special_event(body, at)
+        if ev is None:
+            return None
+        starts[at] = 1
+        special.append(ev[:4])
+        at = ev[4]
+        if ev[1] == 0xFF and ev[2] == 0x2F:                # end of track
+            break
+    if at > size:                                          # the last event runs past the chunk
+        return None
+
+    ev_at = np.frombuffer(starts, dtype=np.bool_).nonzero()[0]
+    n = len(ev_at)
+    dl = dlen[ev_at]
+    delta = u[ev_at].astype(np.int64) & 0x7F
+    for k in (1, 2, 3):
+        longer = np.flatnonzero(dl > k)
+        if not len(longer):
+            break
+        delta[longer] = (delta[longer] << 7) | (u[ev_at[longer] + k] & 0x7F)
+    tick = np.cumsum(delta)
+    byte = first[ev_at]
+    explicit = (byte >= 0x80) & (byte < 0xF0)
+    running = byte < 0x80
+    last = np.cumsum(explicit) - 1                         # running status survives meta and sysex
+    if (running & (last < 0)).any():                       # a data byte with no running status
+        return None
+    status = byte[explicit][last] if len(last) and last[-1] >= 0 else byte   # (no status: no channel event)
+    kind = status & 0xF0
+    single = (kind == 0xC0) | (kind == 0xD0)
+    if (running & single).any():
+        return None
+    at_data = ev_at + dl + explicit
+    d0 = u[at_data]
+    d1 = np.where(single, np.uint8(0), u[at_data + 1])
+    channel = explicit | running
+    if (channel & ((d0 | d1) >= 0x80)).any():             # a status byte inside a channel message
+        return None
+
+    number = np.arange(1, n + 1)
+    is_note = np.flatnonzero(channel & (kind == 0x90) & (d1 > 0))
+    is_cc4 = np.flatnonzero(channel & (kind == 0xB0) & (d0 == 4))
+    tr = _Track(index, end_tick=int(tick[-1]) if n else 0,
+                notes=np.stack([tick[is_note], np.full(len(is_note), index), number[is_note],
+                                status[is_note] & 0x0F, d0[is_note], d1[is_note]], axis=1, dtype=np.int64),
+                cc4=np.stack([tick[is_cc4], np.full(len(is_cc4), index), number[is_cc4],
+                              status[is_cc4] & 0x0F, d1[is_cc4]], axis=1, dtype=np.int64))
+    if special:
+        where = np.searchsorted(ev_at, [ev[0] for ev in special]).tolist()
+        for k, (start, status_byte, meta_type, payload) in zip(where, special):
+            key = (int(tick[k]), index, k + 1)
+            if status_byte != 0xFF:
+                _sysex(tr, key, status_byte, payload)
+            elif meta_type in (0x03, 0x51, 0x58):
+                _meta(tr, key, meta_type, payload, pos + start, log)
+    return tr
+
+
+def _special_event(body: bytes, start: int):
+    """The meta or sysex event at body[start] → (start, status byte, meta type or None, payload, end), or
+    None for anything else or anything out of the ordinary (left to the event-by-event decoder)."""
+    try:
+        at = start
+        while body[at] >= 0x80:                 # delta time
+            at += 1
+        at += 1
+        if at - start > 4:
+            return None
+        byte = body[at]
+        if byte == 0xFF:
+            kind, at = body[at + 1], at + 2
+        elif byte == 0xF0 or byte == 0xF7:
+            kind, at = None, at + 1
+        else:
+            return None
+        length, field_at = 0, at
+        while body[at] >= 0x80:
+            length, at = (length << 7) | (body[at] & 0x7F), at + 1
+        length, at = (length << 7) | body[at], at + 1
+        if at - field_at > 4 or at + length > len(body):
+            return None
+    except IndexError:
+        return None
+    return start, byte, kind, body[at:at + length], at + length
 
 
 def _varlen(body: bytes, at: int, base: int, index: int, path: str) -> tuple[int, int]:
@@ -401,9 +538,13 @@ def _beat_grid(tmap: _TempoMap, meters: list[tuple[float, int, int]], end_q: flo
 
 # ---------------------------------------------------------------- the drum part
 
-def _merged(tracks: list[_Track], attr: str) -> list:
+def _merged(tracks: list[_Track], attr: str):
+    """The tracks' ``attr`` events together, in key order: a list, or for notes / cc4 a table."""
     if len(tracks) == 1:  # one track's events are in key order already
-        return list(getattr(tracks[0], attr))
+        return getattr(tracks[0], attr)
+    if attr in ("notes", "cc4"):
+        rows = np.concatenate([getattr(t, attr) for t in tracks])
+        return rows[np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))]
     return sorted(e for t in tracks for e in getattr(t, attr))
 
 
@@ -425,49 +566,48 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
             switch_keys[c].append(key)
             switch_drum[c].append(drum if ch is not None else c == GM_DRUM_CHANNEL)
 
-    def on_drums(rows: list) -> list:
+    def on_drums(rows: np.ndarray) -> np.ndarray:
         """The rows (key, channel0, ...) played on a drum part, in order."""
         if drum_channel is not None:
-            return [r for r in rows if r[1] == drum_channel - 1]
-        if all(len(keys) == 1 for keys in switch_keys.values()):   # no drum-part SysEx
-            return [r for r in rows if r[1] == GM_DRUM_CHANNEL]
-        return [r for r in rows if switch_drum[r[1]][bisect_right(switch_keys[r[1]], r[0]) - 1]]
+            keep = rows[:, 3] == drum_channel - 1
+        elif all(len(keys) == 1 for keys in switch_keys.values()):   # no drum-part SysEx
+            keep = rows[:, 3] == GM_DRUM_CHANNEL
+        else:
+            keep = np.array([switch_drum[c][bisect_right(switch_keys[c], (t, i, n)) - 1]
+                             for t, i, n, c in rows[:, :4].tolist()], dtype=bool).reshape(-1)
+        return rows if keep.all() else rows[keep]
 
-    seen, hits, doubles = set(), [], 0
-    for key, ch, note, vel in on_drums(_merged(chosen, "notes")):
-        if (ch, key[0], note, vel) in seen:
-            doubles += 1
-            continue
-        seen.add((ch, key[0], note, vel))
-        hits.append((key, ch, note, vel))
+    hits = on_drums(_merged(chosen, "notes"))
+    twin = _doubles(hits)
+    doubles, hits = int(twin.sum()), hits[~twin] if twin.any() else hits
     name, table = "gm", dict(note_map)
-    if td11 and TD11_ONLY_NOTES & {h[2] for h in hits}:
+    if td11 and TD11_ONLY_NOTES & set(np.unique(hits[:, 4]).tolist()):
         name, table = "td11", {**table, **td11}
         log("notes 22/26 (hi-hat edge) found: using the Roland TD-11 / Groove MIDI note map")
-    unmapped = Counter(h[2] for h in hits if h[2] not in table)
-    hits = [h for h in hits if h[2] in table]
-    ticks = np.array([k[0] for k, _, _, _ in hits], dtype=np.float64)
-    secs = (ticks * tick_s if smpte else np.asarray(tmap.q_to_s(ticks / division), dtype=np.float64)).tolist()
-    events = sorted((DrumEvent(secs[i], table[n], v / 127, n, f"track {k[1]} ch {c + 1}")
-                     for i, (k, c, n, v) in enumerate(hits)), key=lambda e: (e.time_s, e.note))
+    mapped = np.array([n in table for n in range(128)])[hits[:, 4]]
+    unmapped = Counter(hits[~mapped, 4].tolist())
+    hits = hits[mapped]
+    ticks = hits[:, 0].astype(np.float64)
+    secs = ticks * tick_s if smpte else np.asarray(tmap.q_to_s(ticks / division), dtype=np.float64)
+    events = _drum_events(hits, secs, table)
     if doubles:
         log(f"removed {doubles} double events (same channel, time, note and velocity)")
     if unmapped:
         listed = ", ".join(f"{n}x{c}" for n, c in sorted(unmapped.items()))
         log(f"{sum(unmapped.values())} note-ons not in the {name} note map were skipped (note x count: {listed})")
 
-    cc = [(k[0], v) for k, c, v in on_drums(_merged(chosen, "cc4"))]
-    cc_ticks = np.array([t for t, _ in cc], dtype=np.float64)
+    cc = on_drums(_merged(chosen, "cc4"))
+    cc_ticks = cc[:, 0].astype(np.float64)
     cc_secs = cc_ticks * tick_s if smpte else np.asarray(tmap.q_to_s(cc_ticks / division), dtype=np.float64)
-    pedal = np.stack([cc_secs, 1.0 - np.array([v for _, v in cc], dtype=np.float64) / 127], -1) if cc else []
-    duration = max([seconds(max(t.end_tick for t in chosen))] + [e.time_s for e in events])
+    pedal = np.stack([cc_secs, 1.0 - cc[:, 4].astype(np.float64) / 127], -1) if len(cc) else []
+    duration = max([seconds(max(t.end_tick for t in chosen))] + [e.time_s for e in events[-1:]])
     if duration > MAX_DURATION_S:
         raise MidiError(f"the song would last {duration / 3600:.0f} hours (corrupt delta times?)", path=path)
     meter_q = [(0.0, 4, 4)] + [(quarters(k[0]), n, d) for k, n, d in meters]
     meter_q = [m for i, m in enumerate(meter_q) if i + 1 == len(meter_q) or meter_q[i + 1][0] > m[0]]
     beats, bars = _beat_grid(tmap, meter_q, float(tmap.s_to_q(duration)))
-    channels = Counter(h[1] + 1 for h in hits)
-    used = sorted({h[0][1] for h in hits}) or [t.index for t in chosen]
+    channels = Counter((hits[:, 3] + 1).tolist())
+    used = sorted(set(hits[:, 1].tolist())) or [t.index for t in chosen]
     names = {t.index: t.name for t in chosen}
     track = f"{label}{'s' if len(used) > 1 else ''} " + ", ".join(
         f"{i} {names[i]!r}" if names[i] else str(i) for i in used)
@@ -483,12 +623,38 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
     )
 
 
+def _doubles(hits: np.ndarray) -> np.ndarray:
+    """(N,) bool: the note rows (key, channel0, note, velocity) with the same channel, tick, note and
+    velocity as an earlier row."""
+    if len(hits) and hits[:, 0].max() < 1 << 44:     # all four in one number: tick, channel, note, velocity
+        same = [((hits[:, 0] << 18) | (hits[:, 3] << 14) | (hits[:, 4] << 7) | hits[:, 5])]
+    else:
+        same = [hits[:, 5], hits[:, 4], hits[:, 3], hits[:, 0]]
+    order = np.lexsort(same)                          # stable: the first of equal rows comes first
+    twin = np.zeros(len(hits), dtype=bool)
+    twin[order[1:]] = np.logical_and.reduce([k[order[1:]] == k[order[:-1]] for k in same])
+    return twin
+
+
+def _drum_events(hits: np.ndarray, secs: np.ndarray, table: Mapping[int, str]) -> list[DrumEvent]:
+    """The DrumEvents of the note rows ``hits`` (key, channel0, note, velocity) at times ``secs``, sorted
+    by (time, note); ties keep the rows' order."""
+    order = np.lexsort((hits[:, 4], secs))
+    hits, secs = hits[order], secs[order]
+    source = hits[:, 1] * 16 + hits[:, 3]                  # track and channel
+    names = {k: f"track {k // 16} ch {k % 16 + 1}" for k in np.unique(source).tolist()}
+    type_of = {n: table[n] for n in np.unique(hits[:, 4]).tolist()}
+    notes = hits[:, 4].tolist()
+    return DrumEvent.many(secs.tolist(), [type_of[n] for n in notes], (hits[:, 5] / 127).tolist(), notes,
+                          [names[k] for k in source.tolist()])
+
+
 def _nothing_to_play(path: str, read: MidiRead, tracks: list[_Track], drum_channel, fmt: int) -> MidiError:
     where = f"channel {drum_channel or 10}" + (f" in {len(tracks)} sequence(s) of SMF type 2" if fmt == 2 else "")
     if read.unmapped:
         listed = ", ".join(f"{n}x{c}" for n, c in read.unmapped.items())
         return MidiError(f"no percussion notes in the {read.note_map_name} note map on {where} "
                          f"(unmapped notes: {listed}); use a kit with a note map for them", path=path)
-    found = sorted({n[1] + 1 for t in tracks for n in t.notes})
+    found = sorted({c + 1 for t in tracks for c in t.notes[:, 3].tolist()})
     seen = f"notes found on channels {', '.join(map(str, found))}" if found else "the file has no notes"
     return MidiError(f"no percussion notes on {where} ({seen}); use --drum-channel / --track", path=path)

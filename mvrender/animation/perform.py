@@ -28,9 +28,12 @@ def read_performance(midi_path: Path, kit: Kit, hands: str = "optimal", *, drum_
     midi = read_midi(midi_path, kit.note_map, td11_overrides=kit.td11, drum_channel=drum_channel,
                      track=track, sequence=sequence)
     assignment = assign_limbs(midi.events, kit, hands)
-    played = [(e, limb) for e, limb in zip(midi.events, assignment.limbs) if limb is not None]
-    events = tuple(e for e, _ in played)
-    limbs = tuple(limb for _, limb in played)
+    if assignment.dropped:
+        played = [(e, limb) for e, limb in zip(midi.events, assignment.limbs) if limb is not None]
+        events = tuple(e for e, _ in played)
+        limbs = tuple(limb for _, limb in played)
+    else:  # every event is played
+        events, limbs = midi.events, assignment.limbs
     beats, strength = beat_track(midi, events, limbs)
     duration = max(midi.duration_s, events[-1].time_s + 0.5 if events else 0.0)
     perf = Performance(events=events, limbs=limbs, beats=beats, beat_strength=strength,
