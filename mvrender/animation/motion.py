@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from mvrender.animation.events import DrumEvent
 from mvrender.animation.kinematics import forward_kinematics, transform_points
@@ -111,6 +112,9 @@ def board_fraction() -> float:
     return travel / (travel + FOOT_LIFT)
 
 
+# The stage's matrix products are small (a few columns): a second BLAS thread only spins a core, and when
+# that core is busy (render workers, another job) it slows the whole stage down (measured: 1.6x).
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndarray) -> Motion:
     """Sample the performance at ``times`` (T,) seconds → Motion."""
     times = np.asarray(times, dtype=np.float64)
