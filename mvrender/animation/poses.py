@@ -20,7 +20,7 @@ import numpy as np
 import tomli_w
 from scipy.optimize import least_squares
 
-from mvrender.animation.kinematics import forward_kinematics, transform_points
+from mvrender.animation.kinematics import euler_matrices, forward_kinematics, transform_points
 from mvrender.animation.kit import (cymbal_top, FOOT_BALL_ON_BOARD, FOOTBOARD_DOWN_DEG, FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, Kit,
                                     rotation_x)
 from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skeleton, build_skeleton
@@ -33,6 +33,10 @@ TIP_TOLERANCE = 0.5e-3      # metres: a solve worse than this is reported
 NEAR_MARGIN = 1e-4          # metres added to the bounds of Obstacles.near, for rounding
 NEAR_BLOCK = 1024           # points per matrix product in Obstacles.near: products this thin stay on one
                             # BLAS thread, far cheaper than waking a thread pool (on a busy machine above all)
+POINT_BLOCK = 4000          # poses per block of _ArmChain.key_points: its temporaries stay under 128 KB
+SINK_GROUP = 8              # consecutive poses whose sample points Solver.sinks bounds together (a third of
+                            # a clearance segment's checks: close together along its path)
+SHELL_LIPSCHITZ = 1.5       # metres a shell's distance may change per metre the point moves (Obstacles.lipschitz)
 
 
 def base_angles(skeleton: Skeleton) -> np.ndarray:
@@ -123,104 +127,139 @@ class Obstacles:
         """
         out = np.empty(len(pts))
         is_cyl = obstacle < len(self.cyl_c)
-        cyl, cap = np.flatnonzero(is_cyl), np.flatnonzero(~is_cyl)
-        out[cyl] = self._cylinder_distances(np.take(pts, cyl, axis=0), obstacle[cyl])
-        out[cap] = self._capsule_distances(np.take(pts, cap, axis=0), obstacle[cap] - len(self.cyl_c))
+        cyl, cap = is_cyl.nonzero()[0], (~is_cyl).nonzero()[0]
+        if len(cyl):
+            out[cyl] = self._cylinder_distances(pts.take(cyl, axis=0), obstacle[cyl])
+        if len(cap):
+            out[cap] = self._capsule_distances(pts.take(cap, axis=0), obstacle[cap] - len(self.cyl_c))
         return out
 
     def _cylinder_distances(self, pts: np.ndarray, c: np.ndarray) -> np.ndarray:
-        q = pts - np.take(self.cyl_c, c, axis=0)
-        h = np.einsum("nj,nj->n", q, np.take(self.cyl_n, c, axis=0))
+        q = pts - self.cyl_c.take(c, axis=0)
+        h = np.einsum("nj,nj->n", q, self.cyl_n.take(c, axis=0))
         rho = np.sqrt(np.maximum(np.einsum("nj,nj->n", q, q) - h * h, 0.0))
-        lo, hi = np.take(self.cyl_h[:, 0], c), np.take(self.cyl_h[:, 1], c)
-        shell = np.flatnonzero(np.take(self.cyl_shell, c) > 0)
+        lo, hi = self.cyl_h[:, 0].take(c), self.cyl_h[:, 1].take(c)
+        shell = (self.cyl_shell.take(c) > 0).nonzero()[0]
         if len(shell):  # cymbals: the slab follows the lathe profile
             d = self.cyl_shell[c[shell]]
             top = cymbal_top(d, np.minimum(rho[shell], 0.5 * d))
             lo[shell] += top
             hi[shell] += top
         dy = np.abs(h - 0.5 * (lo + hi)) - 0.5 * (hi - lo)
-        dx = np.maximum(rho - np.take(self.cyl_r[:, 1], c), np.take(self.cyl_r[:, 0], c) - rho)
+        dx = np.maximum(rho - self.cyl_r[:, 1].take(c), self.cyl_r[:, 0].take(c) - rho)
         return np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + np.minimum(np.maximum(dx, dy), 0)
 
     def _capsule_distances(self, pts: np.ndarray, k: np.ndarray) -> np.ndarray:
         ab = self.cap_b - self.cap_a
-        a, ab_k = np.take(self.cap_a, k, axis=0), np.take(ab, k, axis=0)
-        t = np.clip(np.einsum("nj,nj->n", pts - a, ab_k) / np.take(np.sum(ab * ab, -1), k), 0, 1)
+        a, ab_k = self.cap_a.take(k, axis=0), ab.take(k, axis=0)
+        t = np.clip(np.einsum("nj,nj->n", pts - a, ab_k) / np.sum(ab * ab, -1).take(k), 0, 1)
         v = pts - (a + t[:, None] * ab_k)
-        return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]) - np.take(self.cap_r, k)
+        return np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]) - self.cap_r.take(k)
 
     def near(self, pts: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(point index, obstacle index) pairs, (N,) each, that may lie closer than ``reach`` (P,) metres.
 
         pts: (P, 3). Conservative: every pair whose ``pair_distances`` is below the reach is listed (and
-        some farther ones). Each obstacle lies in a bounding sphere (centre c, radius R) such that its
-        distance is at least (|p - c| - R) / sqrt(2) outside it, so a pair is listed when
-        |p - c| < R + sqrt(2) reach; a capsule's pair, in addition, only when the point lies within its
-        radius + reach of the capsule's axis line. Each test is one matrix product over all pairs.
+        some farther ones), in obstacle order. Two necessary conditions are tested per pair, each a
+        quadratic in the point and its reach, so each is one matrix product over all pairs (``_near_terms``):
+        a cylinder's or shell's distance is at least its radial one, rho - R, and its axial one,
+        |h - mid| - half (for a shell, the slab that spans its whole profile), so a pair is listed when
+        the point lies within R + reach of the axis line and within half + reach of the slab's middle
+        plane; a capsule's distance is at least |p - c| - R for the sphere (centre c, radius R) around
+        it and its distance to the axis line less its radius, so both must be below the reach.
         """
-        r = np.maximum(np.asarray(reach, dtype=np.float64), 0.0)
-        x, y, z = pts.T
-        terms = np.empty((13, len(pts)))     # per point: the factors listed in _near_terms
-        terms[:3] = pts.T
-        terms[3] = 1.0
-        np.einsum("pj,pj->p", pts, pts, out=terms[4])
-        terms[4] -= 2.0 * r * r
-        terms[5] = r
-        for row, (u, v) in enumerate(((x, x), (y, y), (z, z), (x, y), (x, z), (y, z), (r, r)), start=6):
-            np.multiply(u, v, out=terms[row])
-        n_all, n_cyl = len(self.cyl_c) + len(self.cap_a), len(self.cyl_c)
-        close = np.empty((len(pts), n_all), dtype=bool)
-        for a in range(0, len(pts), NEAR_BLOCK):
-            block = close[a:a + NEAR_BLOCK]
-            product = terms[:, a:a + NEAR_BLOCK].T @ self._near_terms
-            np.less(product[:, :n_all], 0.0, out=block)
-            block[:, n_cyl:] &= product[:, n_all:] < 0.0
-        return np.divmod(np.flatnonzero(close), n_all)
+        reach = np.maximum(np.asarray(reach, dtype=np.float64), 0.0)
+        n, n_all = len(pts), len(self.cyl_c) + len(self.cap_a)
+        first, second = self._near_terms[:n_all], self._near_terms[n_all:]
+        close = np.empty((n_all, n), dtype=bool)            # obstacle-major: each test is a contiguous row
+        size = -(-n // -(-n // NEAR_BLOCK)) if n else 0      # equal blocks
+        scratch = self._scratch
+        for a in range(0, n, size):
+            x, y, z = pts[a:a + size].T
+            r = reach[a:a + size]
+            terms = scratch("terms", (12, len(r)))          # per point: the factors listed in _near_terms
+            terms[:3] = x, y, z
+            terms[3] = 1.0
+            terms[4] = r
+            for row, (u, v) in enumerate(((x, x), (y, y), (z, z), (x, y), (x, z), (y, z), (r, r)), start=5):
+                np.multiply(u, v, out=terms[row])
+            block, product = close[:, a:a + size], scratch("product", (n_all, len(r)))
+            np.less(np.matmul(first, terms, out=product), 0.0, out=block)
+            block &= np.matmul(second, terms, out=product) < 0.0
+        obstacle, point = np.divmod(np.flatnonzero(close), n)
+        return point, obstacle
+
+    @cached_property
+    def _scratch(self) -> "_Scratch":
+        return _Scratch()
+
+    @cached_property
+    def lipschitz(self) -> np.ndarray:
+        """(C+K,) how many metres each obstacle's ``pair_distances`` may change per metre its point moves.
+
+        A point within ``e`` metres of another is then at most ``lipschitz * e`` closer to the obstacle.
+        Capsules and drum cylinders have exact distances (1). A shell's distance is the rectangle distance
+        in (dx, dy) = (rho - R, |h - mid - top(rho)| - half), rho and h the point's radial and axial
+        coordinates: (rho, h) changes no faster than the point, and the profile ``cymbal_top`` changes by at
+        most 0.5 per metre of rho (the bell's steepest slope is 0.06 pi / 0.4 = 0.47, the bow's 0.07), so
+        |d(dx, dy)|² <= drho² + (|dh| + 0.5 |drho|)² <= (2 + 0.5²) (drho² + dh²): SHELL_LIPSCHITZ = 1.5.
+        """
+        return np.concatenate([np.where(self.cyl_shell > 0, SHELL_LIPSCHITZ, 1.0), np.ones(len(self.cap_a))])
 
     @cached_property
     def _near_terms(self) -> np.ndarray:
-        """(13, C+2K) per-obstacle factors of ``near``'s tests, for the per-point factors
-        [x, y, z, 1, |p|² − 2r², r, x², y², z², xy, xz, yz, r²] of a point p = (x, y, z) with reach r.
+        """(2 (C+K), 12) per-obstacle factors of ``near``'s tests, for the per-point factors
+        [x, y, z, 1, r, x², y², z², xy, xz, yz, r²] of a point p = (x, y, z) with reach r: each row is a
+        quadratic that is negative where its test passes. All radii carry NEAR_MARGIN, for rounding.
 
-        The first C+K columns give |p − c|² − (R + sqrt(2) r)² for each bounding sphere (centre c, radius R);
-        the last K give, for each capsule (axis from a along the unit vector u, radius ρ + NEAR_MARGIN),
-        |q|² − (q·u)² − (ρ + r)² with q = p − a: the squared distance to the axis line less the reach's.
+        Rows 0..C+K-1, the first test: for each cylinder or shell (axis through c along the unit n,
+        outer radius R) |q|² − (q·n)² − (R + r)² with q = p − c (the squared distance to the axis line
+        less the reach's), and for each capsule |p − c|² − (R + r)² for its bounding sphere (c, R).
+        Rows C+K.., the second: for each cylinder or shell ((p − c)·n − mid)² − (half + r)² for its slab
+        (middle ``mid`` along the axis, half height ``half``), and for each capsule (axis from a along the
+        unit u, radius ρ) |q|² − (q·u)² − (ρ + r)² with q = p − a.
         """
-        centre, radius = self._bounding_spheres
-        spheres = np.vstack([-2.0 * centre.T, np.einsum("oj,oj->o", centre, centre) - radius ** 2,
-                             np.ones(len(radius)), -2.0 * math.sqrt(2.0) * radius, np.zeros((7, len(radius)))])
-        a, ab = self.cap_a, self.cap_b - self.cap_a
+        def to_line(a, u, rho):   # |p − a|² − ((p − a)·u)² − (rho + r)², u unit
+            beta = np.einsum("kj,kj->k", a, u)
+            ux, uy, uz = u.T
+            return np.vstack([(-2.0 * a + 2.0 * beta[:, None] * u).T,
+                              np.einsum("kj,kj->k", a, a) - beta ** 2 - rho ** 2, -2.0 * rho,
+                              1.0 - ux * ux, 1.0 - uy * uy, 1.0 - uz * uz, -2.0 * ux * uy, -2.0 * ux * uz,
+                              -2.0 * uy * uz, -np.ones(len(a))])
+
+        def to_plane(n, gamma, half):   # (p·n − gamma)² − (half + r)², n unit
+            nx, ny, nz = n.T
+            return np.vstack([(-2.0 * gamma[:, None] * n).T, gamma ** 2 - half ** 2, -2.0 * half,
+                              nx * nx, ny * ny, nz * nz, 2.0 * nx * ny, 2.0 * nx * nz, 2.0 * ny * nz,
+                              -np.ones(len(n))])
+
+        def to_sphere(c, radius):   # |p − c|² − (radius + r)²
+            k = len(c)
+            return np.vstack([-2.0 * c.T, np.einsum("kj,kj->k", c, c) - radius ** 2, -2.0 * radius,
+                              np.ones((3, k)), np.zeros((3, k)), -np.ones(k)])
+
+        mid, half = self._slabs
+        cap_centre = 0.5 * (self.cap_a + self.cap_b)
+        cap_radius = 0.5 * np.linalg.norm(self.cap_b - self.cap_a, axis=-1) + self.cap_r + NEAR_MARGIN
+        ab = self.cap_b - self.cap_a
         u = ab / np.maximum(np.linalg.norm(ab, axis=-1), 1e-12)[:, None]
-        beta = np.einsum("kj,kj->k", a, u)
-        rho = self.cap_r + NEAR_MARGIN
-        ux, uy, uz = u.T
-        lines = np.vstack([(-2.0 * a + 2.0 * beta[:, None] * u).T, np.einsum("kj,kj->k", a, a) - beta ** 2 - rho ** 2,
-                           np.zeros(len(a)), -2.0 * rho,
-                           1.0 - ux * ux, 1.0 - uy * uy, 1.0 - uz * uz, -2.0 * ux * uy, -2.0 * ux * uz, -2.0 * uy * uz,
-                           -np.ones(len(a))])
-        return np.hstack([spheres, lines])
+        first = np.hstack([to_line(self.cyl_c, self.cyl_n, self.cyl_r[:, 1] + NEAR_MARGIN),
+                           to_sphere(cap_centre, cap_radius)])
+        second = np.hstack([to_plane(self.cyl_n, np.einsum("kj,kj->k", self.cyl_c, self.cyl_n) + mid,
+                                     half + NEAR_MARGIN),
+                            to_line(self.cap_a, u, self.cap_r + NEAR_MARGIN)])
+        return np.ascontiguousarray(np.hstack([first, second]).T)
 
     @cached_property
-    def _bounding_spheres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (C+K, 3) and radii (C+K,), metres, with room for rounding (NEAR_MARGIN).
-
-        A cylinder's distance is at least max(rho - outer radius, |h - mid| - half height) (radial and
-        axial coordinates about its slab), which is at least (|p - c| - R) / sqrt(2) outside the sphere
-        around the slab; a shell's slab spans its profile, which falls from the bell's top to the edge.
-        A capsule's distance is at least |p - c| - R for the sphere around its ends.
-        """
+    def _slabs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Middle and half height (C,) each, metres along the axis from the centre, of each cylinder's
+        slab; a shell's spans its profile, which falls from the bell's top to the edge."""
         lo, hi = self.cyl_h[:, 0].copy(), self.cyl_h[:, 1].copy()
         shell = self.cyl_shell > 0
         d = self.cyl_shell[shell]
         lo[shell] += cymbal_top(d, 0.5 * d)
         hi[shell] += cymbal_top(d, np.zeros_like(d))
-        cyl_centre = self.cyl_c + 0.5 * (lo + hi)[:, None] * self.cyl_n
-        cyl_radius = np.hypot(self.cyl_r[:, 1], 0.5 * (hi - lo))
-        cap_centre = 0.5 * (self.cap_a + self.cap_b)
-        cap_radius = 0.5 * np.linalg.norm(self.cap_b - self.cap_a, axis=-1) + self.cap_r
-        return (np.concatenate([cyl_centre, cap_centre]),
-                np.concatenate([cyl_radius, cap_radius]) + NEAR_MARGIN)
+        return 0.5 * (lo + hi), 0.5 * (hi - lo)
 
 
 def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
@@ -253,8 +292,126 @@ def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
 
 
 HAND_JOINTS = ("elbow", "wrist", "grip")   # what a hand's sample points follow
+ARM_POINTS = (0.35, 0.7, 1.0)              # hand sample points from the elbow (0) to the wrist (1), then the
+                                           # middle of the hand and the grip
+STICK_POINTS = (0.3, 0.5, 0.65, 0.8, 0.92, 1.0)   # and down the stick, from the grip (0) to the tip (1)
+HAND_RADII = np.array([0.035, 0.032, 0.03, 0.04, 0.04] + [0.008] * 6)   # (11,) metres, per sample point
+FIRST_STICK_POINT = 5                      # the sample points from here on are the stick's
+# the same points as spans between the hand's key points (0 elbow, 1 wrist, 2 grip, 3 stick tip), for
+# Solver.sinks: point k = key[SPAN_FROM[k]] + (key[SPAN_TO[k]] - key[SPAN_FROM[k]]) * SPAN_AT[k]
+SPAN_FROM = np.array([0, 0, 0, 1, 1] + [2] * len(STICK_POINTS))
+SPAN_TO = np.array([1, 1, 1, 2, 2] + [3] * len(STICK_POINTS))
+SPAN_AT = np.array([*ARM_POINTS, 0.5, 1.0, *STICK_POINTS])
 CLEARANCE = 0.006          # metres kept between a limb or stick and anything it does not play
 COLLISION_WEIGHT = 400.0   # residual per metre of penetration (the tip weighs 1000 per metre)
+
+
+@dataclass(frozen=True)
+class _ArmChain:
+    """A hand's chain (clavicle, shoulder, elbow, wrist, and the grip that holds the stick) hanging from the
+    torso at its base pose, for posing many chain angles at once (``Solver.sinks``)."""
+
+    parent_rot: np.ndarray   # (3, 3) world rotation of the chest, which the clavicle hangs from
+    clavicle: np.ndarray     # (3,) world position of the clavicle joint, metres
+    offsets: np.ndarray      # (4, 3) shoulder, elbow, wrist, grip offsets in their parents' frames, metres
+    stick_axis: np.ndarray   # (3,) the stick's axis (the grip's local Y) in the wrist's frame
+    stick_tip: float         # metres from the grip to the stick's tip
+
+    def key_points(self, half: np.ndarray, out: np.ndarray, scratch: "_Scratch") -> np.ndarray:
+        """The hand's key points (3, 4, M), metres, written to ``out``: elbow, wrist, grip and stick tip (the
+        spans between them hold its sample points, SPAN_FROM/TO/AT), for chain angles (3, 4, M): half the
+        angles (rx, rz, ry) of each chain joint, radians, poses last. Each product is a vector operation
+        over the poses, in equal blocks of up to POINT_BLOCK poses, whose larger arrays live in ``scratch``."""
+        n = half.shape[-1]
+        size = -(-n // -(-n // POINT_BLOCK)) if n else 0
+        for a in range(0, n, size):
+            self._key_points(half[..., a:a + size], out[..., a:a + size], scratch)
+        return out
+
+    def _key_points(self, half: np.ndarray, pts: np.ndarray, scratch: "_Scratch") -> None:
+        """``key_points`` of one block."""
+        n = half.shape[-1]
+        local = scratch("local", (4, 3, 3, n))                    # per chain joint, its rotation
+        _rotations(*_cos_sin(half, scratch), out=local.transpose(1, 2, 0, 3))
+        rot, spare, term = scratch("rot", (3, 3, n)), scratch("spare", (3, 3, n)), scratch("term", (3, 3, n))
+        np.matmul(self.parent_rot, local[0].reshape(3, -1), out=rot.reshape(3, -1))   # the clavicle's
+        shoulder = self.clavicle[:, None] + _rotate(rot, self.offsets[0])
+        rot, spare = _compose(rot, local[1], spare, term), rot
+        elbow = shoulder + _rotate(rot, self.offsets[1])
+        rot, spare = _compose(rot, local[2], spare, term), rot
+        wrist = elbow + _rotate(rot, self.offsets[2])
+        rot = _compose(rot, local[3], spare, term)
+        pts[:, 0], pts[:, 1] = elbow, wrist
+        np.add(wrist, _rotate(rot, self.offsets[3]), out=pts[:, 2])
+        np.add(pts[:, 2], _rotate(rot, self.stick_axis * -self.stick_tip), out=pts[:, 3])
+
+
+class _Scratch:
+    """Float64 arrays kept from call to call, by name. A fresh numpy array over 128 KB costs more in page
+    faults than in the arithmetic on it here (glibc maps and unmaps each one), so the large ones of
+    ``Solver.sinks`` are reused. Not for two threads at once."""
+
+    def __init__(self):
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def __call__(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """An uninitialised array of ``shape`` (contiguous), the same memory each time."""
+        size = math.prod(shape)
+        if name not in self._arrays or self._arrays[name].size < size:
+            self._arrays[name] = np.empty(size)
+        return self._arrays[name][:size].reshape(shape)
+
+
+def _cos_sin(half: np.ndarray, scratch: _Scratch) -> tuple[np.ndarray, np.ndarray]:
+    """Cosines and sines of twice the half angles ``half`` (radians), by the tangent of the half angle:
+    numpy's tan is vectorised, its sin and cos are not (this is four times faster). The results are
+    scratch arrays."""
+    t, c = scratch("sin", half.shape), scratch("cos", half.shape)
+    np.tan(half, out=t)
+    np.multiply(t, t, out=c)
+    c += 1.0
+    np.divide(2.0, c, out=c)        # 2 / (1 + t²)
+    t *= c                          # sin = 2t / (1 + t²)
+    c -= 1.0                        # cos = (1 − t²) / (1 + t²)
+    return c, t
+
+
+def _rotations(cos: np.ndarray, sin: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``Rx @ Rz @ Ry`` (3, 3, ...) into ``out`` from the cosines and sines (3, ...) of (rx, rz, ry): the
+    closed form of kinematics' ``_euler_frame_last``."""
+    (cx, cz, cy), (sx, sz, sy) = cos, sin
+    np.multiply(cz, cy, out=out[0, 0])
+    np.negative(sz, out=out[0, 1])
+    np.multiply(cz, sy, out=out[0, 2])
+    m10, m12 = sz * cy, sz * sy
+    np.multiply(cx, m10, out=out[1, 0])
+    out[1, 0] += sx * sy
+    np.multiply(cx, cz, out=out[1, 1])
+    np.multiply(cx, m12, out=out[1, 2])
+    out[1, 2] -= sx * cy
+    np.multiply(sx, m10, out=out[2, 0])
+    out[2, 0] -= cx * sy
+    np.multiply(sx, cz, out=out[2, 1])
+    np.multiply(sx, m12, out=out[2, 2])
+    out[2, 2] += cx * cy
+    return out
+
+
+def _rotate(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """rot (3, 3, M) applied to one vector v (3,) → (3, M)."""
+    out = None
+    for c in (c for c in range(3) if v[c]):
+        term = rot[:, c] * v[c]
+        out = term if out is None else out + term
+    return np.zeros(rot.shape[::2]) if out is None else out
+
+
+def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray, term: np.ndarray) -> np.ndarray:
+    """Products a @ b of rotations (3, 3, M) each, into ``out`` (term: room for one term)."""
+    np.multiply(a[:, 0, None], b[0], out=out)
+    out += np.multiply(a[:, 1, None], b[1], out=term)
+    out += np.multiply(a[:, 2, None], b[2], out=term)
+    return out
 
 
 class Solver:
@@ -268,6 +425,8 @@ class Solver:
         self.offsets = skeleton.offsets
         self.lower, self.upper = skeleton.lower, skeleton.upper
         self.p = skeleton.proportions
+        self._arms: dict[str, _ArmChain] = {}
+        self._scratch = _Scratch()
 
     def world(self, angles: np.ndarray) -> np.ndarray:
         return forward_kinematics(self.parents, self.offsets, angles[None])[0]
@@ -299,48 +458,156 @@ class Solver:
     def _hand_samples(self, elbow: np.ndarray, wrist: np.ndarray, grip: np.ndarray):
         """``samples`` of a hand from the world transforms (..., 4, 4) of its elbow, wrist and grip."""
         e, w, g = elbow[..., :3, 3], wrist[..., :3, 3], grip
-        along = -np.array([0.3, 0.5, 0.65, 0.8, 0.92, 1.0]) * self.p.stick_tip   # (6,) down the stick's local Y
+        along = -np.array(STICK_POINTS) * self.p.stick_tip   # (6,) down the stick's local Y
         stick = g[..., None, :3, 1] * along[:, None] + g[..., None, :3, 3]
-        arm = [e + (w - e) * f for f in (0.35, 0.7, 1.0)] + [0.5 * (w + g[..., :3, 3]), g[..., :3, 3]]
+        arm = [e + (w - e) * f for f in ARM_POINTS] + [0.5 * (w + g[..., :3, 3]), g[..., :3, 3]]
         pts = np.concatenate([np.stack(arm, -2), stick], -2)
-        radii = np.array([0.035, 0.032, 0.03, 0.04, 0.04] + [0.008] * 6)
         may_touch = np.array([False] * 8 + [True] * 3)   # the stick's front part meets its piece
-        return pts, radii, may_touch
+        return pts, HAND_RADII.copy(), may_touch
 
     def sinks(self, limb: str, chain_angles: np.ndarray, target_pieces: np.ndarray, depth: float) -> np.ndarray:
         """Which hand poses sink a sample point more than ``depth`` metres into what they must clear.
 
         chain_angles  : (N, C, 3) degrees of the hand's chain (the rest of the body at the base pose)
-        target_pieces : (N,) the piece each pose strikes ("" for none)
+        target_pieces : (N,) the piece each pose strikes ("" for none), or its code (``piece_codes``)
         returns       : (N,) bool, the same as ``penetration(limb, world, target_pieces).max(axis=1) > depth``
 
-        Only the arm is posed, and only the pairs of sample point and obstacle that ``Obstacles.near``
-        cannot rule out are measured.
+        Consecutive poses are bounded together in groups of SINK_GROUP (see ``_sinks``): fastest for poses
+        along a path, such as a clearance segment's checks; any order is exact.
         """
-        sk, obs = self.sk, self.obstacles
-        n = len(chain_angles)
-        angles = np.repeat(self.base[None], n, axis=0)
-        angles[:, [sk.index(j) for j in chain_of(limb)]] = chain_angles
-        arm = forward_kinematics(self.parents, self.offsets, angles,
-                                 joints=[sk.index(f"{j}.{limb}") for j in HAND_JOINTS])
-        pts, radii, _ = self._hand_samples(arm[:, 0], arm[:, 1], arm[:, 2])       # (N, P, 3)
-        n_points = pts.shape[1]
-        limit = radii + CLEARANCE
-        point, obstacle = obs.near(pts.reshape(-1, 3), np.tile(limit - depth, n))
-        pose, k = np.divmod(point, n_points)
+        n, n_joints = chain_angles.shape[:2]
+        if n == 0:
+            return np.zeros(0, dtype=bool)
+        g, m = SINK_GROUP, -(-n // SINK_GROUP)
+        if m * g > n:  # the last group padded with copies of the last pose
+            chain_angles = np.concatenate([chain_angles, np.repeat(chain_angles[-1:], m * g - n, axis=0)])
+        half = self._scratch("angles", (3, n_joints, g, m))                 # pose G·g + i at [..., i, G]
+        np.multiply(chain_angles.reshape(m, g, n_joints, 3).transpose(3, 2, 1, 0), math.pi / 360.0, out=half)
+        return self._sinks(limb, half, np.arange(m) * g, self._targets(target_pieces), n, depth)
+
+    def path_sinks(self, limb: str, start: np.ndarray, end: np.ndarray, lift: np.ndarray, ease: np.ndarray,
+                   bump: np.ndarray, target_pieces: np.ndarray, depth: float) -> np.ndarray:
+        """``sinks`` for the poses ``start + (end - start) * ease + lift * bump`` along S paths (evaluated
+        left to right, as that expression would be), without making them: they go straight to where
+        ``_sinks`` wants them, each group of SINK_GROUP checks of a path together.
+
+        start, end, lift : (S, C, 3) degrees of the hand's chain, per path
+        ease, bump       : (Q,) where each path is checked
+        target_pieces    : (S,) the piece each path's poses strike ("" for none), or its code
+        returns          : (S, Q) bool, ``sinks`` of those poses
+        """
+        n_paths, n_joints = start.shape[:2]
+        n_checks, g = len(ease), SINK_GROUP
+        target = np.repeat(self._targets(target_pieces), n_checks)
+        if n_checks % g or n_paths == 0:
+            poses = start[:, None] + (end - start)[:, None] * ease[:, None, None] + lift[:, None] * bump[:, None, None]
+            return self.sinks(limb, poses.reshape(-1, n_joints, 3), target, depth).reshape(n_paths, n_checks)
+        # check b·g + i of path s is pose i of group G = b·S + s, at [..., i, b, s]: the paths last
+        blocks = n_checks // g
+        half = self._scratch("angles", (3, n_joints, g, blocks, n_paths))
+        term = self._scratch("lift", half.shape)
+        ease, bump = (x.reshape(blocks, g).T[:, :, None] for x in (ease, bump))   # (g, blocks, 1)
+        along = lambda x: x.transpose(2, 1, 0)[:, :, None, None]                    # noqa: E731
+        np.multiply(along(end - start), ease, out=half)
+        half += along(start)
+        half += np.multiply(along(lift), bump, out=term)
+        half *= math.pi / 360.0
+        first = np.add.outer(np.arange(blocks) * g, np.arange(n_paths) * n_checks).ravel()
+        out = self._sinks(limb, half.reshape(3, n_joints, g, -1), first, target, n_paths * n_checks, depth)
+        return out.reshape(n_paths, n_checks)
+
+    def _targets(self, target_pieces) -> np.ndarray:
+        """``piece_codes`` of names (N,), or the codes themselves."""
+        target = np.asarray(target_pieces)
+        return target if target.dtype.kind in "iu" else self.piece_codes(target)
+
+    def _sinks(self, limb: str, half: np.ndarray, first: np.ndarray, target: np.ndarray, n: int,
+               depth: float) -> np.ndarray:
+        """``sinks`` of N = ``n`` poses in m groups of g.
+
+        half   : (3, C, g, m) half the chain angles (rx, rz, ry) of pose i of group G at [..., i, G], radians
+        first  : (m,) the index of each group's first pose (its others follow it); an index from N on pads
+        target : (N,) the code of the piece each pose strikes
+
+        Only the arm is posed (``_ArmChain``), and only the pairs of sample point and obstacle that the
+        bounds below cannot rule out are measured. Each sample point's positions in a group lie in a
+        sphere (centre c, radius e), and since no point of it is more than ``lipschitz * e`` closer to an
+        obstacle than c, a group whose centre is farther than the reach plus that from an obstacle
+        (``Obstacles.near`` first, then the distance itself) is clear of it; a point in a group that is
+        not, is clear too when it lies far enough from the centre.
+        """
+        obs, piece_of = self.obstacles, self._piece_codes[1]
+        _, n_joints, g, m = half.shape
+        i = np.arange(g)
+        pose = first[:, None] + i                                            # (m, g)
+        target = target.take(pose, mode="clip")                              # padding: the last pose's
+        keys = self._arm_chain(limb).key_points(half.reshape(3, n_joints, g * m),
+                                                self._scratch("keys", (3, 4, g * m)), self._scratch)
+        # per group of one sample point k (index k·m + G): its bounding sphere, about its box, which the
+        # boxes of the key points it lies between bound
+        grouped = keys.reshape(3, 4, g, m)
+        key_lo, key_hi = grouped.min(axis=2), grouped.max(axis=2)          # (3, 4, m)
+        lo = key_lo[:, SPAN_FROM] + (key_lo[:, SPAN_TO] - key_lo[:, SPAN_FROM]) * SPAN_AT[:, None]   # (3, P, m)
+        hi = key_hi[:, SPAN_FROM] + (key_hi[:, SPAN_TO] - key_hi[:, SPAN_FROM]) * SPAN_AT[:, None]
+        centres = (0.5 * (lo + hi)).reshape(3, -1)                           # (3, P·m)
+        spread = 0.5 * np.sqrt(np.einsum("jpm,jpm->pm", hi - lo, hi - lo)).ravel()   # (P·m,) metres
+        limit = HAND_RADII + CLEARANCE
+        reach = limit - depth                                                # (P,)
+        group, obstacle = obs.near(centres.T, np.repeat(reach, m) + SHELL_LIPSCHITZ * spread + NEAR_MARGIN)
+        k, grp = np.divmod(group, m)
+        # the stick (not the hand) may touch the cylinders of the piece it strikes; no capsule of it counts
+        owned = (obstacle >= len(obs.cyl_piece)) | (k >= FIRST_STICK_POINT)
+        piece = piece_of.take(obstacle)
+        mine = owned & (piece == target.min(axis=1).take(grp)) & (piece == target.max(axis=1).take(grp))
+        group, obstacle, owned, k, grp = (x[~mine] for x in (group, obstacle, owned, k, grp))   # all poses' own
+        d = obs.pair_distances(centres.take(group, axis=1).T, obstacle)
+        lipschitz = obs.lipschitz.take(obstacle)
+        keep = (d - lipschitz * spread.take(group) < reach.take(k) + NEAR_MARGIN).nonzero()[0]
+        # the pairs of each group left, point by point, but those whose distance from the centre leaves
+        # them clear by the same bound
+        grp = grp.take(keep)
+        slot = (grp[:, None] * g + i).ravel()                                # [G, i] of each pair's pose
+        column = (i * m + grp[:, None]).ravel()                              # and its column in a key point's row
+        group, obstacle, d, lipschitz, owned, k = (x.take(keep).repeat(g)
+                                                   for x in (group, obstacle, d, lipschitz, owned, k))
+        keys = keys.reshape(3, -1)
+        start = keys.take(SPAN_FROM.take(k) * (g * m) + column, axis=1)
+        at = (keys.take(SPAN_TO.take(k) * (g * m) + column, axis=1) - start) * SPAN_AT.take(k) + start   # (3, pairs)
+        off = at - centres.take(group, axis=1)
+        own = piece_of.take(obstacle) == target.take(slot)
+        pose = pose.take(slot)
+        left = ((pose < n) & ~(own & owned)
+                & (d - lipschitz * np.sqrt(np.einsum("jn,jn->n", off, off)) < reach.take(k) + NEAR_MARGIN)).nonzero()[0]
+        d = obs.pair_distances(at.take(left, axis=1).T, obstacle.take(left))
+        out = np.zeros(n, dtype=bool)
+        out[pose.take(left)[limit.take(k.take(left)) - d > depth]] = True
+        return out
+
+    def piece_codes(self, names) -> np.ndarray:
+        """(N,) int: the code ``sinks`` knows each piece name (N,) by; -1 for one no obstacle belongs to."""
+        pieces, which = np.unique(np.asarray(names, dtype=str), return_inverse=True)
+        code = {name: i for i, name in enumerate(self._piece_codes[0])}
+        return np.array([code.get(x, -1) for x in pieces], dtype=np.int64)[which.ravel()]
+
+    @cached_property
+    def _piece_codes(self) -> tuple[list[str], np.ndarray]:
+        """The obstacles' piece names, sorted, and the code (index in them) of each obstacle's piece (C+K,)."""
+        obs = self.obstacles
         names = sorted(set(obs.cyl_piece + obs.cap_piece))
         code = {name: i for i, name in enumerate(names)}
-        piece_of = np.array([code[x] for x in obs.cyl_piece + obs.cap_piece])
-        pieces, which = np.unique(np.asarray(target_pieces, dtype=str), return_inverse=True)
-        target = np.array([code.get(x, -1) for x in pieces], dtype=np.int64)[which]
-        # the stick (not the hand) may touch the cylinders of the piece it strikes; no capsule of it counts
-        own = np.take(piece_of, obstacle) == np.take(target, pose)
-        keep = np.flatnonzero(~(own & ((obstacle >= len(obs.cyl_piece)) | (k >= 5))))
-        point, obstacle, pose, k = point[keep], obstacle[keep], pose[keep], k[keep]
-        d = obs.pair_distances(np.take(pts.reshape(-1, 3), point, axis=0), obstacle)
-        out = np.zeros(n, dtype=bool)
-        out[pose[np.take(limit, k) - d > depth]] = True
-        return out
+        return names, np.array([code[x] for x in obs.cyl_piece + obs.cap_piece], dtype=np.int64)
+
+    def _arm_chain(self, limb: str) -> "_ArmChain":
+        """The hand's chain below the torso at the base pose (kept per hand)."""
+        if limb not in self._arms:
+            sk = self.sk
+            joints = [sk.index(n) for n in chain_of(limb)] + [sk.index(f"grip.{limb}")]
+            assert all(self.parents[b] == a for a, b in zip(joints, joints[1:]))
+            parent = forward_kinematics(self.parents, self.offsets, self.base[None])[0][self.parents[joints[0]]]
+            self._arms[limb] = _ArmChain(parent[:3, :3], parent[:3, 3] + parent[:3, :3] @ self.offsets[joints[0]],
+                                         self.offsets[joints[1:]], euler_matrices(self.base[joints[-1]])[:, 1],
+                                         self.p.stick_tip)
+        return self._arms[limb]
 
     def penetration(self, limb: str, world: np.ndarray, target_piece) -> np.ndarray:
         """How far (metres) each sample point sinks into anything it should stay clear of.
