@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvrender.animation.kit import Kit
-from mvrender.animation.poses import PoseLibrary, Solver, kit_obstacles
+from mvrender.animation.obstacles import kit_obstacles
+from mvrender.animation.poses import PoseLibrary, Solver
 from mvrender.animation.strokes import DOWN_SEG, HOLD_SEG, UP_SEG, Track
 
 TRAVEL_CHECKS = np.linspace(0.04, 0.96, 24)  # where along a segment the stick path is checked

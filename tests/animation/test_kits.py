@@ -71,7 +71,8 @@ def test_no_pose_passes_through_the_kit_or_the_body(kit_name, profile_name):
 @pytest.mark.parametrize("kit_name", ["rock", "metal"])
 def test_travel_check_finds_what_the_full_penetration_finds(kit_name):
     """The stick-travel check (bounded pairs only) flags exactly the poses the full measurement flags."""
-    from mvrender.animation.poses import Solver, kit_obstacles
+    from mvrender.animation.obstacles import kit_obstacles
+    from mvrender.animation.poses import Solver
 
     kit = load_kit(kit_name)
     lib = pose_library(kit)
@@ -201,7 +202,7 @@ def _write(path, notes):
 def test_clearance_prefilter_misses_no_close_pair(kit_name):
     """Obstacles.near (the clearance check's cheap first pass) lists every point–obstacle pair that lies
     closer than the reach, so no stick path through a piece goes unnoticed."""
-    from mvrender.animation.poses import kit_obstacles
+    from mvrender.animation.obstacles import kit_obstacles
 
     kit, _, lib = _setup(kit_name, "default")
     obs = kit_obstacles(kit, lib.skeleton, lib.base)

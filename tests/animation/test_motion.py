@@ -113,7 +113,7 @@ CONTACT_WINDOW = 0.04              # seconds around a hit in which the tip may t
 @pytest.mark.parametrize("path", [p for p in FILES if "tricky" not in str(p)], ids=lambda p: p.name)
 def test_stick_tips_stay_out_of_pieces_between_hits(path, kit, lib):
     """Between consecutive hits of a hand, its stick tip stays above every surface it is not striking."""
-    from mvrender.animation.poses import kit_obstacles
+    from mvrender.animation.obstacles import kit_obstacles
 
     reading = read_performance(path, kit, "optimal")
     times = frame_times(reading.performance.duration_s, 60.0)

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from mvrender.animation.secondary import beat_nod, cymbal_angles
-from mvrender.animation.strokes import (ARM_SCRIPT, DOWN_SEG, TRAVEL_SEG, UP_SEG, StrokeEvent,
-                                        build_track)
+from mvrender.animation.strokes import ARM_SCRIPT, StrokeEvent, build_track
 
 C = 4
 DOWN = np.zeros((C, 3))
