@@ -30,6 +30,11 @@ class Scratch:
     def __init__(self):
         self._arrays: dict[str, np.ndarray] = {}
 
+    def __reduce__(self):
+        """Pickled (to a worker process or a Ray actor) as an empty one: the buffers are not shipped, and
+        a zero-copy unpickled array would be read-only."""
+        return (Scratch, ())
+
     def __call__(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """An uninitialised array of ``shape`` (contiguous), the same memory each time."""
         size = math.prod(shape)

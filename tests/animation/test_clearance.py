@@ -2,6 +2,7 @@
 full measurement (Solver.penetration over the whole skeleton's forward kinematics)."""
 
 import copy
+from pathlib import Path
 
 import mido
 import numpy as np
@@ -188,3 +189,34 @@ def test_clear_travel_raises_what_the_full_measurement_raises(kit_name, profile_
     reading = read_performance(path, kit, load_profile(profile_name).spec.hands)
     animate(reading, kit, frame_times(reading.performance.duration_s, 30.0), lib)
     assert len(seen) == 2 and sum(seen) > 0
+
+
+def test_a_library_shipped_to_a_worker_computes_the_same_motion():
+    """Ray hands an actor its job zero-copy: every array unpickled read-only. The clearance's reused work
+    buffers must not travel with the library (a read-only one cannot be written)."""
+    import pickle
+
+    kit, lib, _ = _setup("rock")
+    reading = read_performance(Path(__file__).resolve().parents[2] / "demo" / "demo.mid", kit)
+    times = frame_times(4.0, 24.0)
+    here = animate(reading, kit, times, lib)                 # fills the work buffers
+
+    def freeze(obj, seen):
+        if id(obj) in seen:
+            return
+        seen.add(id(obj))
+        if isinstance(obj, np.ndarray):
+            obj.flags.writeable = False
+        elif isinstance(obj, dict):
+            for v in obj.values():
+                freeze(v, seen)
+        elif isinstance(obj, (list, tuple)):
+            for v in obj:
+                freeze(v, seen)
+        elif hasattr(obj, "__dict__"):
+            freeze(vars(obj), seen)
+
+    kit2, lib2 = pickle.loads(pickle.dumps((kit, lib)))     # one job: the library's cached checker keeps its kit
+    freeze(lib2, set())
+    there = animate(reading, kit2, times, lib2)
+    np.testing.assert_array_equal(here.joint_world, there.joint_world)
