@@ -24,6 +24,9 @@ def _piece_of(name: str) -> str:
     return name.split(".", 1)[0]
 
 
+TORSO = ("body.chest", "body.abdomen", "body.joint.chest", "body.joint.spine")   # with the ellipsoids between them
+
+
 class PoseChecker:
     """Holds the kit's collision geometry once; checks any (limb, event type) pose of a library."""
 
@@ -97,7 +100,7 @@ class PoseChecker:
             for name in (f"stick.{side}", f"body.hand.{side}", f"body.forearm.{side}"):
                 hit, names = body_mgr.in_collision_single(posed[name], return_names=True)
                 for n in sorted(names):
-                    if name.startswith("body.forearm") and n in ("body.chest", "body.abdomen"):
+                    if name.startswith("body.forearm") and n in TORSO:
                         continue  # a forearm resting against the torso is contact, not a pass-through
                     found.append((name, n))
         return sorted(set(found))

@@ -112,6 +112,18 @@ def test_simultaneous_toms_both_played(kit, method):
     assert a.limbs[1] != a.limbs[2]
 
 
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("kit_name", ["rock", "metal", "rock-lefty"])
+def test_ride_and_floor_tom_together_both_played(kit_name, method):
+    """The ride only ever gets the ride hand; the other hand crosses to the floor tom (a real GMD case)."""
+    kit = load_kit(kit_name)
+    ride_hand = "L" if kit_name == "rock-lefty" else "R"
+    events = [ev(1.0, "RIDE"), ev(1.5, "RIDE"), ev(1.5, "FLOORTOM"), ev(2.0, "RIDE")]
+    a = assign_limbs(events, kit, method)
+    assert a.dropped == () and None not in a.limbs
+    assert a.limbs[1] == a.limbs[0] == ride_hand and a.limbs[2] != ride_hand
+
+
 def snare_roll(n, bpm=180.0):
     step = 60.0 / bpm / 4
     return [ev(i * step, "SNARE") for i in range(n)]

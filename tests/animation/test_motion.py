@@ -42,6 +42,23 @@ def contact_errors(motion) -> np.ndarray:
     return np.array(errs)
 
 
+def unplayable(kit, events, drop) -> bool:
+    """Whether a dropped note could not have been played: one of 3+ hand notes at once, one of two whose
+    types this kit lets only the same single hand play (a reach limit of its layout), or a foot note on a
+    pedal already struck at that instant."""
+    i, reason = drop
+    if "foot notes" in reason:
+        return True     # more notes at once than feet on that pedal
+    if "hand notes" not in reason:
+        return False
+    at = [e for e in events if abs(e.time_s - events[i].time_s) <= 1e-3
+          and set(kit.events[kit.resolve(e.type)].limbs) & {"L", "R"}]
+    if len(at) != 2:
+        return len(at) > 2
+    a, b = (set(kit.events[kit.resolve(e.type)].limbs) & {"L", "R"} for e in at)
+    return not any(x != y for x in a for y in b)
+
+
 @pytest.mark.parametrize("path", FILES, ids=[p.name for p in FILES])
 def test_corpus_contacts(path, kit, lib):
     try:
@@ -51,7 +68,7 @@ def test_corpus_contacts(path, kit, lib):
         return
     perf = reading.performance
     assert len(perf.events) > 0
-    assert not [d for d in reading.assignment.dropped if "simultaneous" not in d[1] and "hand notes" not in d[1]]
+    assert not [d for d in reading.assignment.dropped if not unplayable(kit, reading.midi.events, d)]
     times = np.array([e.time_s for e in perf.events])
     motion = animate(reading, kit, times, lib)
     errs = contact_errors(motion)
