@@ -57,21 +57,27 @@ def test_distances_change_no_faster_than_their_lipschitz_bound(kit_name):
     assert np.all(change <= obs.lipschitz[obstacle] * np.linalg.norm(p - q, axis=1) + 1e-12)
 
 
-@pytest.mark.parametrize("kit_name", ["rock", "jazz", "metal"])
-def test_near_lists_every_close_pair_for_a_group_sized_reach(kit_name):
-    """Solver.sinks asks Obstacles.near about whole groups of poses, with reaches of decimetres."""
+@pytest.mark.parametrize("kit_name", ["rock", "jazz", "metal", "rock-lefty"])
+@pytest.mark.parametrize("reach_range,at_least,at_most", [
+    ((-0.01, 0.08), 500, 0.25),    # a single point's reach: the prefilter must also rule most pairs out
+    ((-0.05, 0.3), 5000, 1.0),     # Solver.sinks asks about whole groups of poses, reaches of decimetres
+])
+def test_near_lists_every_close_pair(kit_name, reach_range, at_least, at_most):
+    """Obstacles.near (the clearance check's cheap first pass) lists every point–obstacle pair that lies
+    closer than the reach, so no stick path through a piece goes unnoticed."""
     kit, lib, solver = _setup(kit_name)
     obs = solver.obstacles
     rng = np.random.default_rng(11)
     corners = np.concatenate([obs.cyl_c, obs.cap_a, obs.cap_b])
     pts = rng.uniform(corners.min(0) - 0.3, corners.max(0) + 0.3, size=(20000, 3))
-    reach = rng.uniform(-0.05, 0.3, size=len(pts))
+    reach = rng.uniform(*reach_range, size=len(pts))
     n_all = len(obs.cyl_c) + len(obs.cap_a)
     point, obstacle = np.divmod(np.arange(len(pts) * n_all), n_all)
     close = np.flatnonzero(obs.pair_distances(pts[point], obstacle) < reach[point])
     listed_point, listed_obstacle = obs.near(pts, reach)
-    assert len(close) > 5000
+    assert len(close) > at_least
     assert np.isin(close, listed_point * n_all + listed_obstacle).all()
+    assert len(listed_point) <= at_most * len(point)
 
 
 @pytest.mark.parametrize("kit_name,profile_name", SETUPS)

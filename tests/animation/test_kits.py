@@ -196,24 +196,3 @@ def _write(path, notes):
         tr.append(mido.Message(kind, channel=9, note=note, velocity=vel, time=tick - now))
         now = tick
     mid.save(path)
-
-
-@pytest.mark.parametrize("kit_name", KITS)
-def test_clearance_prefilter_misses_no_close_pair(kit_name):
-    """Obstacles.near (the clearance check's cheap first pass) lists every point–obstacle pair that lies
-    closer than the reach, so no stick path through a piece goes unnoticed."""
-    from mvrender.animation.obstacles import kit_obstacles
-
-    kit, _, lib = _setup(kit_name, "default")
-    obs = kit_obstacles(kit, lib.skeleton, lib.base)
-    corners = np.concatenate([obs.cyl_c, obs.cap_a, obs.cap_b])
-    rng = np.random.default_rng(7)
-    pts = rng.uniform(corners.min(0) - 0.3, corners.max(0) + 0.3, size=(20000, 3))
-    reach = rng.uniform(-0.01, 0.08, size=len(pts))
-    n_all = len(obs.cyl_c) + len(obs.cap_a)
-    point, obstacle = np.divmod(np.arange(len(pts) * n_all), n_all)
-    close = np.flatnonzero(obs.pair_distances(pts[point], obstacle) < reach[point])
-    listed_point, listed_obstacle = obs.near(pts, reach)
-    assert len(close) > 500
-    assert np.isin(close, listed_point * n_all + listed_obstacle).all()
-    assert len(listed_point) < 0.25 * len(point)
