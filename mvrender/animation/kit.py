@@ -19,7 +19,7 @@ import numpy as np
 import pydantic
 
 from mvrender.errors import KitError
-from mvrender.tomlio import Frozen, load_model, read_toml, validate
+from mvrender.tomlio import Frozen, read_toml, validate
 
 KITS_DIR = Path(__file__).resolve().parents[2] / "kits"
 
