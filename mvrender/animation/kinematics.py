@@ -19,21 +19,27 @@ def euler_matrices(angles_deg: np.ndarray) -> np.ndarray:
 
 def _euler_frame_last(a: np.ndarray) -> np.ndarray:
     """``Rx @ Rz @ Ry`` of radians a (3, ...) = (rx, rz, ry) → (3, 3, ...), in a's dtype."""
-    cx, sx = np.cos(a[0]), np.sin(a[0])
-    cz, sz = np.cos(a[1]), np.sin(a[1])
-    cy, sy = np.cos(a[2]), np.sin(a[2])
-    out = np.empty((3, 3) + a.shape[1:], dtype=a.dtype)
-    # Rz @ Ry first, then Rx on the left (closed form of the product)
-    out[0, 0] = cz * cy
-    out[0, 1] = -sz
-    out[0, 2] = cz * sy
+    return rotations(np.cos(a), np.sin(a), np.empty((3, 3) + a.shape[1:], dtype=a.dtype))
+
+
+def rotations(cos: np.ndarray, sin: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``Rx @ Rz @ Ry`` (3, 3, ...) into ``out`` from the cosines and sines (3, ...) of (rx, rz, ry): the
+    closed form of the product (Rz @ Ry first, then Rx on the left)."""
+    (cx, cz, cy), (sx, sz, sy) = cos, sin
+    np.multiply(cz, cy, out=out[0, 0, ...])
+    np.negative(sz, out=out[0, 1, ...])
+    np.multiply(cz, sy, out=out[0, 2, ...])
     m10, m12 = sz * cy, sz * sy
-    out[1, 0] = cx * m10 + sx * sy
-    out[1, 1] = cx * cz
-    out[1, 2] = cx * m12 - sx * cy
-    out[2, 0] = sx * m10 - cx * sy
-    out[2, 1] = sx * cz
-    out[2, 2] = sx * m12 + cx * cy
+    np.multiply(cx, m10, out=out[1, 0, ...])
+    out[1, 0, ...] += sx * sy
+    np.multiply(cx, cz, out=out[1, 1, ...])
+    np.multiply(cx, m12, out=out[1, 2, ...])
+    out[1, 2, ...] -= sx * cy
+    np.multiply(sx, m10, out=out[2, 0, ...])
+    out[2, 0, ...] -= cx * sy
+    np.multiply(sx, cz, out=out[2, 1, ...])
+    np.multiply(sx, m12, out=out[2, 2, ...])
+    out[2, 2, ...] += cx * cy
     return out
 
 

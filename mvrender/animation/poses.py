@@ -20,7 +20,7 @@ import numpy as np
 import tomli_w
 from scipy.optimize import least_squares
 
-from mvrender.animation.kinematics import euler_matrices, forward_kinematics, transform_points
+from mvrender.animation.kinematics import euler_matrices, forward_kinematics, rotations, transform_points
 from mvrender.animation.kit import FOOTBOARD_DOWN_DEG, FOOTBOARD_UP_DEG, Kit, rotation_x
 from mvrender.animation.obstacles import NEAR_MARGIN, SHELL_LIPSCHITZ, Obstacles, Scratch, kit_obstacles
 from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skeleton, build_skeleton
@@ -130,7 +130,7 @@ class _ArmChain:
         """``key_points`` of one block."""
         n = half.shape[-1]
         local = scratch("local", (4, 3, 3, n))                    # per chain joint, its rotation
-        _rotations(*_cos_sin(half, scratch), out=local.transpose(1, 2, 0, 3))
+        rotations(*_cos_sin(half, scratch), out=local.transpose(1, 2, 0, 3))
         rot, spare, term = scratch("rot", (3, 3, n)), scratch("spare", (3, 3, n)), scratch("term", (3, 3, n))
         np.matmul(self.parent_rot, local[0].reshape(3, -1), out=rot.reshape(3, -1))   # the clavicle's
         shoulder = self.clavicle[:, None] + _rotate(rot, self.offsets[0])
@@ -156,27 +156,6 @@ def _cos_sin(half: np.ndarray, scratch: Scratch) -> tuple[np.ndarray, np.ndarray
     t *= c                          # sin = 2t / (1 + t²)
     c -= 1.0                        # cos = (1 − t²) / (1 + t²)
     return c, t
-
-
-def _rotations(cos: np.ndarray, sin: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``Rx @ Rz @ Ry`` (3, 3, ...) into ``out`` from the cosines and sines (3, ...) of (rx, rz, ry): the
-    closed form of kinematics' ``_euler_frame_last``."""
-    (cx, cz, cy), (sx, sz, sy) = cos, sin
-    np.multiply(cz, cy, out=out[0, 0])
-    np.negative(sz, out=out[0, 1])
-    np.multiply(cz, sy, out=out[0, 2])
-    m10, m12 = sz * cy, sz * sy
-    np.multiply(cx, m10, out=out[1, 0])
-    out[1, 0] += sx * sy
-    np.multiply(cx, cz, out=out[1, 1])
-    np.multiply(cx, m12, out=out[1, 2])
-    out[1, 2] -= sx * cy
-    np.multiply(sx, m10, out=out[2, 0])
-    out[2, 0] -= cx * sy
-    np.multiply(sx, cz, out=out[2, 1])
-    np.multiply(sx, m12, out=out[2, 2])
-    out[2, 2] += cx * cy
-    return out
 
 
 def _rotate(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
