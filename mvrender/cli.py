@@ -12,8 +12,6 @@ import numpy as np
 
 from mvrender.errors import MvrenderError
 
-REPO = Path(__file__).resolve().parents[1]
-DEMO_DIR = REPO / "demo"
 
 
 def _frames_arg(text: str) -> tuple[int, int | None]:
@@ -297,9 +295,11 @@ def cmd_demo(args) -> int:
     from mvrender.demo_song import make_demo_assets
     from mvrender.video.render import render_song
 
-    midi, wav = DEMO_DIR / "demo.mid", DEMO_DIR / "demo.wav"
+    from mvrender.resources import data_dir, generated_dir
+
+    midi, wav = data_dir("demo") / "demo.mid", data_dir("demo") / "demo.wav"
     if not (midi.exists() and wav.exists()):
-        make_demo_assets(DEMO_DIR)
+        midi, wav = make_demo_assets(generated_dir("demo"))
     out = render_song(midi=midi, audio=wav, no_audio=False, audio_offset=0.0, kit_name="rock", hands="optimal",
                       config=args.config, overrides=args.overrides, output=args.output, frames=None,
                       work_dir=None, force=True, quiet=args.quiet)

@@ -20,8 +20,8 @@ import pydantic
 
 from mvrender.errors import ConfigError
 from mvrender.tomlio import Frozen, key_path, model_in, read_toml, validate
+from mvrender.resources import data_dir
 
-CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 Vec3 = tuple[float, float, float]
 RigName = Literal["front", "three-quarter", "overhead", "kick-cam", "hihat-close", "orbit", "handheld"]
@@ -236,9 +236,9 @@ def config_path(name_or_path: str | Path, relative_to: Path | None = None) -> Pa
         if relative_to is not None and not path.is_absolute() and not path.exists():
             path = relative_to / path
         return path
-    path = CONFIGS_DIR / f"{name_or_path}.toml"
+    path = data_dir("configs") / f"{name_or_path}.toml"
     if not path.exists():
-        known = sorted(p.stem for p in CONFIGS_DIR.glob("*.toml"))
+        known = sorted(p.stem for p in data_dir("configs").glob("*.toml"))
         raise ConfigError(f"no such config preset (known: {', '.join(known)})", path=path)
     return path
 

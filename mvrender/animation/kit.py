@@ -20,8 +20,8 @@ import pydantic
 
 from mvrender.errors import KitError
 from mvrender.tomlio import Frozen, read_toml, validate
+from mvrender.resources import data_dir
 
-KITS_DIR = Path(__file__).resolve().parents[2] / "kits"
 
 PieceKind = Literal["kick", "snare", "tom", "floortom", "hihat", "cymbal", "cowbell"]
 Zone = Literal["centre", "rim", "bell", "bow", "edge"]
@@ -394,9 +394,9 @@ def kit_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
     path = Path(name_or_path)
     if path.suffix == ".toml":
         return path if path.is_absolute() or relative_to is None else relative_to / path
-    path = (relative_to or KITS_DIR) / f"{name_or_path}.toml"
+    path = (relative_to or data_dir("kits")) / f"{name_or_path}.toml"
     if not path.exists():
-        known = sorted(p.stem for p in KITS_DIR.glob("*.toml") if not p.stem.startswith("notemap"))
+        known = sorted(p.stem for p in data_dir("kits").glob("*.toml") if not p.stem.startswith("notemap"))
         raise KitError(f"no such kit (known kits: {', '.join(known)})", path=path)
     return path
 

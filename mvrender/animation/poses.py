@@ -23,6 +23,7 @@ from scipy.optimize import least_squares
 from mvrender.animation.kinematics import euler_matrices, forward_kinematics, rotations, transform_points
 from mvrender.animation.kit import FOOTBOARD_DOWN_DEG, FOOTBOARD_UP_DEG, Kit, rotation_x
 from mvrender.animation.obstacles import NEAR_MARGIN, SHELL_LIPSCHITZ, Obstacles, Scratch, kit_obstacles
+from mvrender.resources import data_dir
 from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skeleton, build_skeleton
 from mvrender.errors import KitError
 
@@ -595,7 +596,6 @@ def look_at_angles(sk: Skeleton, base: np.ndarray, world: np.ndarray, point: np.
 # entry whose angles no longer match that hash was edited by hand: it is used as it is and kept when the
 # library is solved again.
 
-POSES_DIR = Path(__file__).resolve().parents[2] / "poses"
 SOLVER_VERSION = "4"
 
 
@@ -612,7 +612,7 @@ def _angles_hash(angles: list[list[float]]) -> str:
 
 
 def library_path(kit: Kit, profile: str, directory: Path | None = None) -> Path:
-    return (directory or POSES_DIR) / f"{profile}.{kit.name}.toml"
+    return (directory or data_dir("poses")) / f"{profile}.{kit.name}.toml"
 
 
 def save_library(lib: PoseLibrary, kit: Kit, path: Path, key: str, profile: str = "default") -> None:

@@ -28,8 +28,8 @@ from mvrender.animation.kit import Kit, KitFile, Params
 from mvrender.animation.skeleton import Proportions
 from mvrender.errors import KitError
 from mvrender.tomlio import Frozen, load_model
+from mvrender.resources import data_dir
 
-PROFILES_DIR = Path(__file__).resolve().parents[2] / "poses"
 REFERENCE_HEIGHT = 1.75
 Grip = Literal["matched", "traditional"]
 
@@ -115,9 +115,9 @@ class Profile:
 def load_profile(name_or_path: str | Path = "default") -> Profile:
     path = Path(name_or_path)
     if path.suffix != ".toml":
-        path = PROFILES_DIR / f"{name_or_path}.toml"
+        path = data_dir("poses") / f"{name_or_path}.toml"
         if not path.exists():
-            known = sorted(p.stem for p in PROFILES_DIR.glob("*.toml") if "." not in p.stem)
+            known = sorted(p.stem for p in data_dir("poses").glob("*.toml") if "." not in p.stem)
             raise KitError(f"no such drummer profile (known: {', '.join(known)})", path=path)
     spec = load_model(path, ProfileFile, KitError).profile
     return Profile(path.stem, spec, path)

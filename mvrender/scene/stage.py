@@ -10,8 +10,8 @@ import trimesh
 
 from mvrender.errors import SceneError
 from mvrender.tomlio import Frozen, load_model
+from mvrender.resources import data_dir
 
-SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
 Vec3 = tuple[float, float, float]
 
 
@@ -72,9 +72,9 @@ class Stage(Frozen):
 def load_stage(name_or_path: str | Path) -> Stage:
     path = Path(name_or_path)
     if path.suffix != ".toml":
-        path = SCENES_DIR / f"{name_or_path}.toml"
+        path = data_dir("scenes") / f"{name_or_path}.toml"
         if not path.exists():
-            known = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+            known = sorted(p.stem for p in data_dir("scenes").glob("*.toml"))
             raise SceneError(f"no such stage (known: {', '.join(known)})", path=path)
     return load_model(path, Stage, SceneError)
 

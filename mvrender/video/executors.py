@@ -46,7 +46,6 @@ from mvrender.animation.poses import PoseLibrary
 from mvrender.config import Config
 from mvrender.errors import JobError, MvrenderError
 
-REPO = Path(__file__).resolve().parents[2]
 # On one machine a second render process is worth it only to overlap one worker's serial work (the BVH
 # rebuild of each sub-frame's scene update, hand-off) with the other's rendering: measured here
 # (bench/scaling.py, 2 cores, preview) 2 workers x 1 thread gave 1.07x the frames/min of 1 worker x 2
@@ -538,9 +537,14 @@ def _loopback_only(ray) -> None:
 def default_runtime_env() -> dict:
     """What a remote cluster gets with the job: this checkout (package + kits, poses, scenes, configs).
     The nodes need the dependencies (mitsuba, drjit, pyoidn, …) installed, like the driver."""
-    return {"working_dir": str(REPO),
-            "excludes": [".venv", "out", ".git", "tests", "bench", "shared", "demo", "**/__pycache__",
-                         "*.mp4", "*.png", "*.exr"]}
+    from mvrender.resources import package_root
+
+    excludes = [".venv", "out", ".git", "tests", "bench", "shared", "demo", "**/__pycache__",
+                "*.mp4", "*.png", "*.exr"]
+    root = package_root()
+    if (root / "data").is_dir():   # an installed wheel: the package carries its data folders
+        return {"py_modules": [str(root)], "excludes": excludes}
+    return {"working_dir": str(root.parent), "excludes": excludes}
 
 
 @dataclass

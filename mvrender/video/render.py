@@ -73,7 +73,8 @@ def plan_render(*, midi: Path, audio: Path | None = None, no_audio: bool = False
                 ray_cpus_per_actor: float = 2.0, ray_gpus_per_actor: float = 0.0,
                 variant: str | None = None) -> RenderPlan:
     """Read and check every input; build the job. Raises MvrenderError (one line) and writes nothing."""
-    from mvrender.scene.stage import SCENES_DIR, load_stage
+    from mvrender.resources import data_dir
+    from mvrender.scene.stage import load_stage
     from mvrender.video.audio import probe_audio
 
     cfg = load_config(config, overrides)
@@ -116,7 +117,7 @@ def plan_render(*, midi: Path, audio: Path | None = None, no_audio: bool = False
     # The Motion of the whole song (it is cheap): Motion frame i is song frame i, so a frame's pixels
     # (and its sampler seed) do not depend on which stretch of the song a run renders.
     motion = compute_motion(reading.performance, kit, lib, times)
-    stage_file = Path(cfg.stage) if Path(cfg.stage).suffix == ".toml" else SCENES_DIR / f"{cfg.stage}.toml"
+    stage_file = Path(cfg.stage) if Path(cfg.stage).suffix == ".toml" else data_dir("scenes") / f"{cfg.stage}.toml"
     poses_file = library_path(kit, prof.name)
     spec = JobSpec(
         name=name, output=output, work_dir=work_dir, frames=range(start, stop), force=force, quiet=quiet,
