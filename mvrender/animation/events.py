@@ -3,20 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
-
-
-class Limb(str, Enum):
-    """The four limbs that play: left/right hand, left/right foot."""
-
-    L = "L"
-    R = "R"
-    LF = "LF"
-    RF = "RF"
-
-
-HANDS = (Limb.L, Limb.R)
-FEET = (Limb.LF, Limb.RF)
 
 # The paper's animation event types (section 2.4), plus kit extensions.
 EVENT_TYPES = (

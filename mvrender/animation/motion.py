@@ -27,6 +27,7 @@ from mvrender.animation.clearance import clear_travel
 from mvrender.animation.poses import FOOT_LIFT, PoseLibrary
 from mvrender.animation.secondary import beat_nod, cymbal_angles, head_follow
 from mvrender.animation.strokes import ARM_SCRIPT, LEG_SCRIPT, Strokes, build_track, sample_smooth, scalar_track
+from mvrender.fsio import atomic_path
 
 EVENT_DTYPE = np.dtype([("time_s", "f8"), ("type", "U16"), ("limb", "U2"), ("velocity", "f4")])
 
@@ -53,11 +54,9 @@ class Motion:
         return self.joint_world[:, list(self.joint_names).index(name)]
 
     def save(self, path: Path) -> None:
-        """Write the .npz atomically (temp name + rename)."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.part.npz")
-        np.savez_compressed(tmp, **{f: getattr(self, f) for f in self.__dataclass_fields__})
-        tmp.replace(path)
+        """Write the .npz atomically (:func:`mvrender.fsio.atomic_path`: whole, or not at all)."""
+        with atomic_path(path, suffix=".npz") as tmp:
+            np.savez_compressed(tmp, **{f: getattr(self, f) for f in self.__dataclass_fields__})
 
     @classmethod
     def load(cls, path: Path) -> "Motion":

@@ -149,3 +149,30 @@ def test_stick_tips_stay_out_of_pieces_between_hits(path, kit, lib):
                 near = gap < CONTACT_WINDOW
             inside = (d[:, c] < -STICK_CLEARANCE_TOLERANCE) & ~near
             assert not inside.any(), (side, piece, times[inside][:5], d[inside, c].min())
+
+
+def _tiny_motion():
+    from mvrender.animation.motion import EVENT_DTYPE, Motion
+    F = 3
+    eye = np.tile(np.eye(4, dtype=np.float32), (F, 1, 1, 1))
+    return Motion(np.arange(F) / 30.0, np.array(["pelvis"]), eye, np.array(["stick.L"]), eye.copy(),
+                  np.array(["foot.L"]), np.zeros((F, 1, 3), dtype=np.float32), np.zeros(0, dtype=EVENT_DTYPE))
+
+
+def test_motion_save_is_atomic(tmp_path, monkeypatch):
+    m = _tiny_motion()
+    target = tmp_path / "out" / "m.npz"
+    m.save(target)
+    assert [p.name for p in target.parent.iterdir()] == ["m.npz"]
+    np.testing.assert_array_equal(type(m).load(target).frame_times, m.frame_times)
+    before = target.read_bytes()
+
+    def half_written(file, **arrays):
+        Path(file).write_bytes(b"PK\x03\x04 half")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", half_written)
+    with pytest.raises(OSError, match="disk full"):
+        m.save(target)
+    assert [p.name for p in target.parent.iterdir()] == ["m.npz"]   # no temp file left behind
+    assert target.read_bytes() == before
