@@ -127,15 +127,15 @@ def scenario(name: str, n: int, overrides: list[str], config: str, start: int, r
     """Bare frames 2n in one process; `mvrender render` of n and of 2n frames (so the fixed start-up can be
     told from the cost per frame). Best of ``rounds`` for every measurement (interference only adds)."""
     from mvrender.video.executors import default_local_workers
-    from mvrender.video.render import plan_render
+    from mvrender.pipeline import Request, plan_render
 
     workers = workers or default_local_workers()[0]  # what a long job gets on this machine
     half, full = range(start, start + n), range(start, start + 2 * n)
     bares, cli_n, cli_2n = [], [], []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        plan = plan_render(midi=DEMO_MID, audio=DEMO_WAV, config=config, overrides=overrides, force=True,
-                           output=tmp / "unused.mp4")
+        plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, config=config, overrides=overrides, force=True,
+                           output=tmp / "unused.mp4"))
         for _ in range(rounds):
             bares.append(bare_pass(plan.job, full))
             cli_n.append(cli_pass(half, config, overrides, workers, tmp))

@@ -73,15 +73,15 @@ def main() -> int:
     args = ap.parse_args()
 
     from mvrender.video.executors import LocalExecutor, RayExecutor, local_ray_env
-    from mvrender.video.render import plan_render
+    from mvrender.pipeline import Request, plan_render
 
     cores = len(os.sched_getaffinity(0))
     frames = range(args.start, args.start + args.frames)
     results = []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        plan = plan_render(midi=DEMO_MID, audio=DEMO_WAV, config=args.config, overrides=args.overrides,
-                           force=True, output=tmp / "unused.mp4")
+        plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, config=args.config, overrides=args.overrides,
+                           force=True, output=tmp / "unused.mp4"))
         cfg = plan.job.cfg.render
         print(f"mvrender scaling benchmark: {cores} cores; {len(frames)} frames of the demo at {cfg.width}x"
               f"{cfg.height}, {cfg.spp} spp, {cfg.subframes} sub-frame(s), denoise {cfg.denoise}")

@@ -8,8 +8,6 @@ import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 from mvrender.errors import MvrenderError
 
 
@@ -41,18 +39,41 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mvrender", description="Drum MIDI + audio → path-traced drummer video")
     ap.add_argument("--version", action="version", version=f"mvrender {__import__('mvrender').__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
+    for add in (_render_parser, _motion_parser, _check_parser, _still_parser, _compare_parser, _demo_parser,
+                _poses_parser):
+        add(sub)
+    return ap
 
+
+def _config_args(p: argparse.ArgumentParser, config_help: str) -> None:
+    p.add_argument("--config", default="preview", help=config_help)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key, e.g. --set camera.fov=35 (repeatable)")
+
+
+def _render_parser(sub) -> None:
     r = sub.add_parser("render", help="render the video of a drum part")
     _common_midi(r)
     r.add_argument("--audio", type=Path, default=None, help="the song's audio (WAV/FLAC/MP3/OGG/M4A)")
     r.add_argument("--no-audio", action="store_true", help="a silent video (default: synthesise the drums)")
     r.add_argument("--audio-offset", type=float, default=0.0, metavar="SECONDS",
                    help="shift the audio against the MIDI (positive: audio starts later)")
-    r.add_argument("--config", default="preview", help="render preset in configs/ or a .toml (default preview)")
-    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one config key, e.g. --set camera.fov=35 (repeatable)")
+    _config_args(r, "render preset in configs/ or a .toml (default preview)")
     r.add_argument("-o", "--output", type=Path, default=None, help="output MP4 (default out/<song>.mp4)")
     r.add_argument("--frames", type=_frames_arg, default=None, metavar="A:B", help="render frames A..B-1 only")
+    _executor_args(r)
+    r.add_argument("--work-dir", type=Path, default=None, help="frames and manifest (default out/<name>.frames)")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--resume", dest="resume", action="store_true", default=True,
+                   help="skip frames already rendered for the same inputs (the default)")
+    g.add_argument("--no-resume", dest="resume", action="store_false",
+                   help="render every frame again (the inputs must still match, or --force)")
+    r.add_argument("--force", action="store_true",
+                   help="overwrite an existing output; discard frames rendered from other inputs")
+    r.add_argument("--quiet", action="store_true", help="no progress output (for logs)")
+
+
+def _executor_args(r: argparse.ArgumentParser) -> None:
     r.add_argument("--executor", default="local", choices=("local", "ray"),
                    help="where frames render: worker processes here (default) or a Ray cluster")
     r.add_argument("--workers", type=int, default=None, metavar="N",
@@ -67,16 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ray: CPUs (and render threads) per actor (default 2)")
     r.add_argument("--ray-gpus-per-actor", type=float, default=0.0, metavar="N",
                    help="ray: GPUs per actor, for the cuda variant (fractions share a GPU; default 0)")
-    r.add_argument("--work-dir", type=Path, default=None, help="frames and manifest (default out/<name>.frames)")
-    g = r.add_mutually_exclusive_group()
-    g.add_argument("--resume", dest="resume", action="store_true", default=True,
-                   help="skip frames already rendered for the same inputs (the default)")
-    g.add_argument("--no-resume", dest="resume", action="store_false",
-                   help="render every frame again (the inputs must still match, or --force)")
-    r.add_argument("--force", action="store_true",
-                   help="overwrite an existing output; discard frames rendered from other inputs")
-    r.add_argument("--quiet", action="store_true", help="no progress output (for logs)")
 
+
+def _motion_parser(sub) -> None:
     m = sub.add_parser("motion", help="the animation stage only: write the Motion .npz")
     _common_midi(m)
     g = m.add_mutually_exclusive_group()
@@ -84,25 +98,27 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--times", type=Path, default=None, help="sample at these seconds (one per line)")
     m.add_argument("-o", "--output", type=Path, required=True)
 
+
+def _check_parser(sub) -> None:
     c = sub.add_parser("check", help="what was read: events per type and limb, dropped notes, warnings")
     _common_midi(c)
     c.add_argument("--json", action="store_true", help="machine-readable output")
     c.add_argument("--cuts", action="store_true", help="print the auto-director's cut list for --config")
-    c.add_argument("--config", default="preview", help="render preset whose [camera.director] plans the cuts")
-    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one config key (repeatable)")
+    _config_args(c, "render preset whose [camera.director] plans the cuts")
 
+
+def _still_parser(sub) -> None:
     s = sub.add_parser("still", help="render one frame, for config tweaks")
     _common_midi(s)
     s.add_argument("--time", type=float, required=True, help="seconds into the song")
-    s.add_argument("--config", default="preview", help="render preset in configs/ or a .toml (default preview)")
-    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one config key, e.g. --set camera.fov=35 (repeatable)")
+    _config_args(s, "render preset in configs/ or a .toml (default preview)")
     s.add_argument("-o", "--output", type=Path, required=True,
                    help=".png (tonemapped sRGB) or .exr (linear, for `mvrender compare`)")
 
+
+def _compare_parser(sub) -> None:
     cp = sub.add_parser("compare", help="regression metrics (relative MSE, SSIM) of a render against a "
-                                         "reference + a false-colour diff image")
+                                        "reference + a false-colour diff image")
     cp.add_argument("a", type=Path, help="the new render (.exr or .png)")
     cp.add_argument("b", type=Path, help="the reference")
     cp.add_argument("--diff", type=Path, default=None, help="write a false-colour difference image (.png)")
@@ -111,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--tolerance", type=float, default=None,
                     help="exit 1 when the metric exceeds this (e.g. 2e-3 for relmse)")
 
+
+def _demo_parser(sub) -> None:
     d = sub.add_parser("demo", help="render the bundled demo song to out/demo.mp4")
     d.add_argument("--config", default="preview")
     d.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -118,12 +136,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--force", action="store_true", default=True, help=argparse.SUPPRESS)
     d.add_argument("--quiet", action="store_true")
 
+
+def _poses_parser(sub) -> None:
     p = sub.add_parser("poses", help="the pose library")
     psub = p.add_subparsers(dest="poses_command", required=True)
     ps = psub.add_parser("solve", help="solve UP/DOWN poses by IK → poses/<kit>.<profile>.toml")
     ps.add_argument("--kit", default="rock")
     ps.add_argument("--profile", default="default")
-    return ap
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,40 +160,24 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _kit_and_profile(kit_name: str, profile_name: str):
-    from mvrender.animation.kit import load_kit
-    from mvrender.animation.profile import load_profile
+def request(args):
+    """The parsed command line as a pipeline Request."""
+    from mvrender.pipeline import ExecutorOptions, Request
 
-    profile = load_profile(profile_name)
-    return profile.apply(load_kit(kit_name)), profile
-
-
-def _reading(args):
-    from mvrender.animation.perform import read_performance
-
-    kit, profile = _kit_and_profile(args.kit, args.profile)
-    reading = read_performance(args.midi, kit, args.hands or profile.spec.hands, drum_channel=args.drum_channel,
-                               track=args.track, sequence=args.sequence)
-    return kit, reading, profile
+    kw = dict(vars(args))
+    if "executor" in kw:
+        kw["executor"] = ExecutorOptions(kind=args.executor, workers=args.workers, threads=args.threads,
+                                         address=args.address, ray_cpus_per_actor=args.ray_cpus_per_actor,
+                                         ray_gpus_per_actor=args.ray_gpus_per_actor)
+    return Request.of(**kw)
 
 
 def cmd_motion(args) -> int:
-    from mvrender.animation.perform import animate, frame_times
-    from mvrender.errors import MvrenderError as E
+    from mvrender import pipeline
 
-    from mvrender.animation.poses import pose_library
-
-    kit, reading, profile = _reading(args)
-    if args.times is not None:
-        try:
-            times = np.loadtxt(args.times, dtype=np.float64, ndmin=1)
-        except (OSError, ValueError) as exc:
-            raise E(f"expected one time in seconds per line ({exc})", path=args.times) from None
-        if times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < 0):
-            raise E("times must be finite seconds >= 0, at least one", path=args.times)
-    else:
-        times = frame_times(reading.performance.duration_s, args.fps)
-    motion = animate(reading, kit, times, pose_library(kit, profile))
+    song = pipeline.read_song(request(args))
+    times = pipeline.motion_times(args.times, song.duration_s, args.fps)
+    motion = song.motion(times)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     motion.save(args.output)
     print(f"{args.output}: {len(times)} samples, {len(motion.joint_names)} joints, {len(motion.part_names)} parts,"
@@ -182,33 +185,14 @@ def cmd_motion(args) -> int:
     return 0
 
 
-def check_report(kit, reading) -> dict:
-    midi, asg, perf = reading.midi, reading.assignment, reading.performance
-    per_type: dict[str, int] = {}
-    per_limb: dict[str, int] = {}
-    for e, limb in zip(perf.events, perf.limbs):
-        per_type[e.type] = per_type.get(e.type, 0) + 1
-        per_limb[limb] = per_limb.get(limb, 0) + 1
-    return {
-        "file": str(midi.path), "kit": kit.name, "duration_s": round(midi.duration_s, 3),
-        "tempo_changes": len(midi.tempo_changes),
-        "first_bpm": round(midi.tempo_changes[0][1], 2) if midi.tempo_changes else None,
-        "time_signatures": [f"{n}/{d}@{t:.2f}s" for t, n, d in midi.time_signatures],
-        "drum_channel": midi.drum_channel, "track": midi.track, "note_map": midi.note_map_name,
-        "events_read": len(midi.events), "events_played": len(perf.events),
-        "per_type": dict(sorted(per_type.items())), "per_limb": dict(sorted(per_limb.items())),
-        "dropped": [{"index": i, "reason": r} for i, r in asg.dropped],
-        "unmapped_notes": {str(k): v for k, v in sorted(midi.unmapped.items())},
-        "doubles_removed": midi.doubles_removed, "warnings": list(midi.warnings),
-    }
-
-
 def cmd_check(args) -> int:
+    from mvrender import pipeline
+
     warnings.simplefilter("ignore", RuntimeWarning)  # the report lists them
-    kit, reading, _ = _reading(args)
+    song = pipeline.read_song(request(args))
     if args.cuts:
-        return _print_cuts(args, kit, reading)
-    rep = check_report(kit, reading)
+        return _print_cuts(args, song)
+    rep = pipeline.check_report(song)
     if args.json:
         print(json.dumps(rep, indent=1))
         return 0
@@ -232,35 +216,27 @@ def cmd_check(args) -> int:
 def cmd_render(args) -> int:
     import signal
 
-    from mvrender.video.render import render_song
+    from mvrender import pipeline
 
     def _stop(signum, frame):  # SIGTERM (a scheduler, `kill`) stops like Ctrl-C: workers end, frames stay
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, _stop)
     try:
-        render_song(midi=args.midi, audio=args.audio, no_audio=args.no_audio, audio_offset=args.audio_offset,
-                    kit_name=args.kit, hands=args.hands, config=args.config, overrides=args.overrides,
-                    output=args.output, frames=args.frames, work_dir=args.work_dir, force=args.force,
-                    quiet=args.quiet, drum_channel=args.drum_channel, track=args.track, sequence=args.sequence,
-                    profile=args.profile, resume=args.resume, executor=args.executor, workers=args.workers,
-                    threads=args.threads, address=args.address, ray_cpus_per_actor=args.ray_cpus_per_actor,
-                    ray_gpus_per_actor=args.ray_gpus_per_actor)
+        pipeline.render(request(args))
     finally:
         signal.signal(signal.SIGTERM, previous)
     return 0
 
 
-def _print_cuts(args, kit, reading) -> int:
+def _print_cuts(args, song) -> int:
     """`check --cuts`: the director's shot list (what camera.rig = "auto" renders)."""
-    from mvrender.config import load_config
-    from mvrender.scene.director import SongGrid, events_array, format_cuts, plan_shots
+    from mvrender import pipeline
+    from mvrender.scene.director import format_cuts
 
-    cfg = load_config(args.config, args.overrides)
-    grid = SongGrid.from_midi(reading.midi)
-    events = events_array(reading.performance)
-    shots = plan_shots(events, grid, kit, cfg.camera)
-    end = reading.performance.duration_s
+    cfg = pipeline.load_config(args.config, args.overrides)
+    grid = song.grid
+    shots = pipeline.shot_list(song, cfg)
     d = cfg.camera.director
     if args.json:
         rows = []
@@ -270,7 +246,7 @@ def _print_cuts(args, kit, reading) -> int:
                          "why": s.reason})
         print(json.dumps(rows, indent=1))
         return 0
-    print(f"{reading.midi.path}: {len(shots)} shots, {len(shots) - 1} cuts over {end:.2f} s"
+    print(f"{song.reading.midi.path}: {len(shots)} shots, {len(shots) - 1} cuts over {song.duration_s:.2f} s"
           f" (phrase {d.phrase_bars} bars, cuts at least {d.min_shot_bars:g} bar apart; rigs {', '.join(d.rigs)})")
     if cfg.camera.rig != "auto":
         print(f"note: {cfg.name} renders with camera.rig = {cfg.camera.rig!r}; --set camera.rig=auto uses these cuts")
@@ -280,41 +256,29 @@ def _print_cuts(args, kit, reading) -> int:
 
 
 def cmd_still(args) -> int:
-    from mvrender.animation.poses import pose_library
-    from mvrender.config import load_config
-    from mvrender.video.frames import render_still
+    from mvrender import pipeline
 
-    cfg = load_config(args.config, args.overrides)
-    kit, reading, profile = _reading(args)
-    out = render_still(reading, kit, pose_library(kit, profile), cfg, args.time, args.output)
+    out = pipeline.still(request(args), args.time, args.output)
     print(f"wrote {out}")
     return 0
 
 
 def cmd_demo(args) -> int:
-    from mvrender.demo_song import make_demo_assets
-    from mvrender.video.render import render_song
+    from mvrender import pipeline
 
-    from mvrender.resources import data_dir, generated_dir
-
-    midi, wav = data_dir("demo") / "demo.mid", data_dir("demo") / "demo.wav"
-    if not (midi.exists() and wav.exists()):
-        midi, wav = make_demo_assets(generated_dir("demo"))
-    out = render_song(midi=midi, audio=wav, no_audio=False, audio_offset=0.0, kit_name="rock", hands="optimal",
-                      config=args.config, overrides=args.overrides, output=args.output, frames=None,
-                      work_dir=None, force=True, quiet=args.quiet)
-    print(f"wrote {out}")
+    req = pipeline.demo_request(config=args.config, overrides=args.overrides, output=args.output,
+                                quiet=args.quiet)
+    print(f"wrote {pipeline.render(req)}")
     return 0
 
 
 def cmd_poses(args) -> int:
-    from mvrender.animation.poses import library_path, pose_library
+    from mvrender import pipeline
 
-    kit, profile = _kit_and_profile(args.kit, args.profile)
-    lib = pose_library(kit, profile, resolve=True)
+    path, lib = pipeline.solve_poses(pipeline.Request(midi=Path("-"), kit=args.kit, profile=args.profile))
     worst = max(p.error for p in lib.down.values())
     edited = sum(p.edited for p in list(lib.down.values()) + list(lib.up.values()))
-    print(f"{library_path(kit, profile.name)}: {len(lib.down)} DOWN + {len(lib.up)} UP poses "
+    print(f"{path}: {len(lib.down)} DOWN + {len(lib.up)} UP poses "
           f"({edited} hand-edited kept), worst contact error {worst * 1000:.3f} mm")
     return 0
 

@@ -78,3 +78,16 @@ def frame_times(duration_s: float, fps: float) -> np.ndarray:
 def animate(reading: Reading, kit: Kit, times: np.ndarray, library: PoseLibrary | None = None) -> Motion:
     lib = library or pose_library(kit)
     return compute_motion(reading.performance, kit, lib, times)
+
+
+@dataclass(frozen=True)
+class MotionSource:
+    """The Motion of one performance at any times (T,) seconds: what a frame renderer samples its
+    motion-blur sub-frames from. Plain data, so it pickles into render workers."""
+
+    performance: Performance
+    kit: Kit
+    library: PoseLibrary
+
+    def __call__(self, times: np.ndarray) -> Motion:
+        return compute_motion(self.performance, self.kit, self.library, np.asarray(times, dtype=np.float64))

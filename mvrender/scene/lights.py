@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvrender.config import CuesConfig
-from mvrender.scene.director import SongGrid, find_fills
+from mvrender.animation.grid import SongGrid
+from mvrender.scene.director import find_fills
 
 # (position, target, gain) of the wash spots: two rims from behind, one pool on the dark backdrop (it is
 # farther away and reflects 8%, hence the gain)

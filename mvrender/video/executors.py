@@ -17,8 +17,9 @@ frames re-queued and is replaced by a new one (which loads the scene again); a f
 inside a worker (a bad scene file, a bug) is re-raised in the caller with its own type, so an
 MvrenderError still prints as one line.
 
-Workers build everything from picklable inputs (a SceneJob: kit, pose library, config, the Motion of the
-whole song); no Mitsuba object crosses a process boundary. Frame ``i`` of the Motion is song frame ``i``,
+Workers build everything from picklable inputs (a SceneJob: the scene plan — kit, skeleton, config,
+events, meter —, the Motion of the whole song, and the function that gives the Motion at sub-frame
+times); no Mitsuba object crosses a process boundary. Frame ``i`` of the Motion is song frame ``i``,
 so a frame's pixels depend only on the inputs and its index, whichever worker renders it, in whatever
 order (the sampler seed is ``render.seed * 1_000_003 + i``).
 """
@@ -26,25 +27,25 @@ order (the sampler seed is ``render.seed * 1_000_003 + i``).
 from __future__ import annotations
 
 import heapq
-from abc import ABC, abstractmethod
-import inspect
 import os
 import pickle
 import signal
 import sys
 import time
 import traceback
+from abc import ABC, abstractmethod
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from mvrender.animation.kit import Kit
 from mvrender.animation.motion import Motion
-from mvrender.animation.poses import PoseLibrary
 from mvrender.config import Config
 from mvrender.errors import JobError, MvrenderError
+from mvrender.scene.view import ScenePlan
 
 # On one machine a second render process is worth it only to overlap one worker's serial work (the BVH
 # rebuild of each sub-frame's scene update, hand-off) with the other's rendering: measured here
@@ -58,14 +59,20 @@ FRAMES_FOR_A_SECOND_WORKER = 48
 
 @dataclass(frozen=True)
 class SceneJob:
-    """Everything a worker needs to build its FrameRenderer (all plain, picklable data)."""
+    """Everything a worker needs to build its FrameRenderer (all plain, picklable data).
 
-    kit: Kit
-    lib: PoseLibrary
-    cfg: Config
+    motion_at : a picklable function from times (T,) s to the Motion there (exact motion-blur
+                sub-frames), or None (sub-frames interpolate ``motion``)
+    """
+
+    plan: ScenePlan
     motion: Motion               # the whole song: Motion frame i is song frame i
+    motion_at: Callable[[np.ndarray], Motion] | None = None
     variant: str | None = None   # None: cuda_ad_rgb when there is a GPU, else llvm_ad_rgb
-    reading: object = None       # perform.Reading (the song's meter, exact sub-frame poses), when known
+
+    @property
+    def cfg(self) -> Config:
+        return self.plan.cfg
 
 
 def default_local_workers(cores: int | None = None, frames: int | None = None) -> tuple[int, int]:
@@ -95,10 +102,7 @@ class FrameWorker:
             import drjit as dr
 
             dr.set_thread_count(int(threads))
-        extra = {}
-        if job.reading is not None and "reading" in inspect.signature(FrameRenderer).parameters:
-            extra["reading"] = job.reading
-        self.renderer = FrameRenderer(job.kit, job.lib, job.cfg, job.motion, variant, **extra)
+        self.renderer = FrameRenderer(job.plan, job.motion, job.motion_at, variant)
         self.variant = variant
         self.n_frames = len(job.motion.frame_times)
         out = job.cfg.output
@@ -118,6 +122,33 @@ class FrameWorker:
 # --------------------------------------------------------------------------------------------------
 # the shared dispatcher: queue, in-flight bookkeeping, re-queue on worker death
 # --------------------------------------------------------------------------------------------------
+
+
+class Executor(Protocol):
+    """What the job runner (jobs.run_job) drives; LocalExecutor and RayExecutor implement it."""
+
+    name: str
+    per_worker: int                 # frames handed to one worker at a time
+    requeued: list[int]             # frames re-queued because their worker died
+
+    def start(self, job: SceneJob, max_workers: int | None = None) -> None:
+        """Start workers (no more than ``max_workers``) that load ``job``; does not wait for them."""
+
+    def submit(self, frames) -> None:
+        """Queue song frames to render; the smallest pending frame always goes first."""
+
+    def set_horizon(self, stop: int | None) -> None:
+        """Start no frame >= ``stop`` (None: no bound)."""
+
+    def next_result(self) -> tuple[int, object]:
+        """The next finished frame: (song frame, uint8 (H, W, 3) or (uint8, linear))."""
+
+    def close(self, kill: bool = False) -> None:
+        """Stop every worker."""
+
+    @property
+    def worker_count(self) -> int:
+        """Workers running or starting now (at least 1 once started)."""
 
 
 class _Dispatcher(ABC):
@@ -152,6 +183,10 @@ class _Dispatcher(ABC):
 
     def set_horizon(self, stop: int | None) -> None:
         self._horizon = stop
+
+    @property
+    def worker_count(self) -> int:
+        return len(self._inflight) or getattr(self, "n_workers", 1) or 1
 
     @property
     def busy(self) -> bool:
@@ -774,3 +809,49 @@ class RayExecutor(_Dispatcher):
             ray.shutdown()
             self._owns_ray = False
         self._ray = None
+
+
+# --------------------------------------------------------------------------------------------------
+# from the command line's words
+# --------------------------------------------------------------------------------------------------
+
+
+def make_executor(options) -> Executor:
+    """An executor from the command line's words (checked here: a bad value is one line, exit 2).
+
+    options : a ``pipeline.ExecutorOptions`` (kind, workers, threads, address, ray_cpus_per_actor,
+              ray_gpus_per_actor)
+    """
+    kind, workers, threads, address = options.kind, options.workers, options.threads, options.address
+    ray_cpus_per_actor, ray_gpus_per_actor = options.ray_cpus_per_actor, options.ray_gpus_per_actor
+
+    if workers is not None and workers < 1:
+        raise MvrenderError(f"needs at least 1, got {workers}", field="--workers")
+    if threads is not None and threads < 1:
+        raise MvrenderError(f"needs at least 1, got {threads}", field="--threads")
+    if kind == "local":
+        if address is not None:
+            raise MvrenderError("is for --executor ray", field="--address")
+        return LocalExecutor(workers=workers, threads=threads)
+    if kind == "ray":
+        if threads is not None:
+            raise MvrenderError("is for --executor local (a Ray actor uses --ray-cpus-per-actor threads)",
+                                field="--threads")
+        if not ray_cpus_per_actor > 0:
+            raise MvrenderError(f"needs a number > 0, got {ray_cpus_per_actor}", field="--ray-cpus-per-actor")
+        if not ray_gpus_per_actor >= 0:
+            raise MvrenderError(f"needs a number >= 0, got {ray_gpus_per_actor}", field="--ray-gpus-per-actor")
+        if address is not None and not _ray_address_ok(address):
+            raise MvrenderError(f"expected auto, host:port or ray://host:port, got {address!r}", field="--address")
+        import_ray()
+        return RayExecutor(address=address, actors=workers, cpus_per_actor=ray_cpus_per_actor,
+                           gpus_per_actor=ray_gpus_per_actor)
+    raise MvrenderError(f"unknown executor {kind!r} (local, ray)", field="--executor")
+
+
+def _ray_address_ok(address: str) -> bool:
+    if address == "auto":
+        return True
+    rest = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = rest.rpartition(":")
+    return bool(sep and host and port.isdigit() and 0 < int(port) < 65536)

@@ -21,46 +21,21 @@ before (measured side by side); light cues add ~0.02 CPU-s (a few emitter writes
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from mvrender.animation.kit import Kit
-from mvrender.animation.motion import Motion, compute_motion
-from mvrender.animation.poses import PoseLibrary
+from mvrender.animation.motion import Motion
 from mvrender.config import Config
 from mvrender.errors import MvrenderError
-from mvrender.scene.builder import collect_parts, scene_dict
-from mvrender.scene.camera import CameraTrack, camera_track
-from mvrender.scene.director import SongGrid, plan_shots, shot_at
-from mvrender.scene.lights import LightCues
-from mvrender.scene.stage import load_stage
-from mvrender.scene.update import Poser, SceneUpdater, interpolate_motion
+from mvrender.fsio import atomic_path
+from mvrender.scene.camera import CameraTrack
+from mvrender.scene.update import interpolate_motion
+from mvrender.scene.view import LoadedScene, ScenePlan, Staging
 from mvrender.variant import choose_variant
 
-
-def integrator_dict(cfg: Config) -> dict:
-    return {"type": "path", "max_depth": cfg.render.max_depth}
-
-
-def sensor_dict(cfg: Config, camera: np.ndarray, fov: float | None = None,
-                focus_distance: float | None = None) -> dict:
-    import mitsuba as mi
-
-    r, c = cfg.render, cfg.camera
-    d = {
-        "type": "perspective", "id": "camera", "fov": float(fov if fov is not None else c.fov), "fov_axis": "x",
-        "to_world": mi.ScalarTransform4f(camera.tolist()),
-        # each sub-frame renders its share of the spp (passed to mi.render); the sampler is created for
-        # that share, so multijitter does not round a count it never draws (128 → 132)
-        "sampler": {"type": r.sampler, "sample_count": -(-r.spp // r.subframes), "seed": r.seed},
-        "film": {"type": "hdrfilm", "width": r.width, "height": r.height, "pixel_format": "rgb",
-                 # a 1-pixel box keeps the noise independent per pixel, which the denoiser relies on
-                 "rfilter": {"type": "box" if r.denoise != "off" else "gaussian"}},
-    }
-    if c.aperture > 0:
-        d.update(type="thinlens", aperture_radius=c.aperture, focus_distance=float(focus_distance or 3.0))
-    return d
+MotionAt = Callable[[np.ndarray], Motion]   # seconds (T,) → the Motion at those times
 
 
 def subframe_offsets(cfg: Config) -> np.ndarray:
@@ -74,47 +49,33 @@ BLOCK = 64   # frames whose sub-frame poses and cameras are computed together (o
 
 
 class FrameRenderer:
-    """Holds one loaded Mitsuba scene for a Motion; renders any frame of it.
+    """Holds one loaded Mitsuba scene for a song; renders any frame of its Motion.
 
-    reading : optional ``perform.Reading`` of the song. With it, sub-frame poses are computed exactly
-        and the song's meter (bars, beats) drives the director, bar-timed camera keys and light cues.
-        Without it, sub-frames interpolate the Motion's frames and the meter is guessed from the events.
+    plan      : the scene to build (scene.view.ScenePlan: kit, skeleton, config, events, meter)
+    motion    : the Motion at the frame times (frame i is the song's frame i)
+    motion_at : the Motion at other times, for motion-blur sub-frames (exact poses); None: sub-frames
+                interpolate ``motion``'s frames
     Sub-frame poses and camera states are computed per block of frames, when a frame of it is asked for.
     """
 
-    def __init__(self, kit: Kit, lib: PoseLibrary, cfg: Config, motion: Motion, variant: str | None = None,
-                 *, reading=None):
+    def __init__(self, plan: ScenePlan, motion: Motion, motion_at: MotionAt | None = None,
+                 variant: str | None = None):
         import mitsuba as mi
 
         self.variant = choose_variant(variant)
         self.mi = mi
-        self.cfg = cfg
-        self.kit, self.lib, self.reading = kit, lib, reading
-        self.motion = motion
+        self.cfg = cfg = plan.cfg
+        self.motion, self.motion_at = motion, motion_at
         r = cfg.render
         self.K = r.subframes
         self.spp_k = [r.spp // self.K + (1 if k < r.spp % self.K else 0) for k in range(self.K)]
-        self.grid = SongGrid.from_midi(reading.midi) if reading is not None else \
-            SongGrid.from_events(motion.events["time_s"])
         self.frame_times = np.asarray(motion.frame_times, dtype=np.float64)
         self.sub_times = (self.frame_times[:, None] + subframe_offsets(cfg)[None]).ravel()
-        # the director decides per frame (a cut never falls inside a frame); the cues follow the song
-        self.shots = plan_shots(motion.events, self.grid, kit, cfg.camera) if cfg.camera.rig == "auto" else None
-        self.cues = LightCues(cfg.cues, kit, motion.events, self.grid)
+        self.staging = Staging(plan)
+        self.cues = self.staging.cues
         self._blocks: dict[int, tuple[Motion, CameraTrack]] = {}
-        # -- the scene, built once ---------------------------------------------------------------------
-        stage = load_stage(cfg.stage)
-        self.parts = collect_parts(kit, lib.skeleton, stage, r.detail)
         first, track = self._block(0)
-        self.poser = Poser(self.parts, first)
-        posed = self.poser.pose(first, 0)
-        d = scene_dict(self.parts, stage, sensor_dict(cfg, track.to_world[0], track.fov[0],
-                                                      track.focus_distance[0]), integrator_dict(cfg), posed)
-        d["camera"] = d.pop("sensor")
-        d.update(self.cues.emitters())
-        self.scene = mi.load_dict(d, optimize=False)
-        self.updater = SceneUpdater(self.scene, self.parts.moving)
-        self.thin_lens = cfg.camera.aperture > 0
+        self.scene = LoadedScene(plan, self.staging, first, track)
         self.denoiser = make_denoiser(r.denoise, self.variant, r.denoise_quality)
 
     # -- sub-frames --------------------------------------------------------------------------------------
@@ -127,15 +88,11 @@ class FrameRenderer:
         times = self.sub_times[f0 * K:f1 * K]
         if K == 1:
             motion = self.motion.frames(f0, f1)
-        elif self.reading is not None:
-            motion = compute_motion(self.reading.performance, self.kit, self.lib, times)
+        elif self.motion_at is not None:
+            motion = self.motion_at(times)
         else:
             motion = interpolate_motion(self.motion, times)
-        shots = None
-        if self.shots is not None:
-            shots = [(s.rig, s.start_s) for s in (shot_at(self.shots, t) for t in self.frame_times[f0:f1])
-                     for _ in range(K)]
-        track = camera_track(self.cfg.camera, times, self.grid, shots, self._focus_points(motion))
+        track = self.staging.camera(times, np.repeat(self.frame_times[f0:f1], K), motion)
         if len(self._blocks) >= 2:
             self._blocks.pop(next(iter(self._blocks)))
         self._blocks[b] = (motion, track)
@@ -153,17 +110,6 @@ class FrameRenderer:
         j = (frame % BLOCK) * self.K
         return CameraTrack(track.to_world[j:j + self.K], track.fov[j:j + self.K],
                            track.focus_distance[j:j + self.K])
-
-    def _focus_points(self, motion: Motion) -> np.ndarray | None:
-        focus, kit = self.cfg.camera.focus, self.kit
-        if focus == "snare":
-            if "SNARE" in kit.events:
-                return kit.hit_point("SNARE")
-            snare = next((p for p in kit.pieces.values() if p.kind == "snare"), None)
-            return None if snare is None else np.asarray(snare.position, dtype=np.float64)
-        if focus == "hands":
-            return 0.5 * (motion.joint("grip.L")[:, :3, 3] + motion.joint("grip.R")[:, :3, 3]).astype(np.float64)
-        return None
 
     # -- frames -----------------------------------------------------------------------------------------
     def frame_number(self, frame: int) -> int:
@@ -184,11 +130,9 @@ class FrameRenderer:
         for k in range(self.K):
             j = (frame % BLOCK) * self.K + k
             t = float(self.sub_times[frame * self.K + k])
-            self.updater.apply(self.poser.pose(motion, j), track.to_world[j], track.fov[j],
-                               track.focus_distance[j] if self.thin_lens else None,
-                               self.cues.at(t) if self.cues.spots else None)
+            self.scene.apply(motion, j, track, j, self.staging.lights_at(t))
             s = self._seed(frame, k) if seed is None else (seed + k) & 0x7FFFFFFF
-            img = np.asarray(self.mi.render(self.scene, seed=s, spp=self.spp_k[k]), dtype=np.float32)
+            img = np.asarray(self.mi.render(self.scene.scene, seed=s, spp=self.spp_k[k]), dtype=np.float32)
             acc = img * self.spp_k[k] if acc is None else acc + img * self.spp_k[k]
         return acc / float(sum(self.spp_k))
 
@@ -284,29 +228,25 @@ def tonemap(linear: np.ndarray, mode: str = "filmic", exposure: float = 0.0) -> 
     return (srgb * 255.0 + 0.5).astype(np.uint8)
 
 
-def render_still(reading, kit: Kit, lib: PoseLibrary, cfg: Config, time_s: float, output: Path,
-                 variant: str | None = None) -> Path:
-    """One frame of the song at ``time_s`` → ``output`` (.png sRGB, or .exr linear), written atomically."""
+def write_still(output: Path, linear: np.ndarray, rgb: np.ndarray, exr_half: bool = True) -> Path:
+    """One rendered frame → ``output`` (.png sRGB, or .exr linear), written atomically."""
     from PIL import Image
 
     from mvrender.video.exr import write_exr
 
     output = Path(output)
+    with atomic_path(output) as tmp:
+        if output.suffix.lower() == ".exr":
+            write_exr(tmp, linear, half=exr_half)
+        else:
+            Image.fromarray(rgb).save(tmp, format="PNG")
+    return output
+
+
+def check_still_args(output: Path, time_s: float) -> None:
+    """A still's output name and time, checked before anything is computed (MvrenderError)."""
+    output = Path(output)
     if output.suffix.lower() not in (".png", ".exr"):
         raise MvrenderError(f"a still is .png or .exr, got {output.suffix or 'no suffix'}", path=output, field="-o")
     if not np.isfinite(time_s) or time_s < 0:
         raise MvrenderError(f"{time_s} is not a time >= 0 in seconds", field="--time")
-    motion = compute_motion(reading.performance, kit, lib, np.array([float(time_s)]))
-    renderer = FrameRenderer(kit, lib, cfg, motion, variant, reading=reading)
-    linear, rgb = renderer.render(0)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output.with_name(f".{output.name}.part{output.suffix}")
-    try:
-        if output.suffix.lower() == ".exr":
-            write_exr(tmp, linear, half=cfg.output.exr_half)
-        else:
-            Image.fromarray(rgb).save(tmp, format="PNG")
-        tmp.replace(output)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return output

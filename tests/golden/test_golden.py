@@ -67,27 +67,19 @@ CASES = [
 
 @functools.cache
 def _song(kit_name: str):
-    from mvrender.animation.kit import load_kit
-    from mvrender.animation.perform import read_performance
-    from mvrender.animation.poses import pose_library
-    from mvrender.animation.profile import load_profile
+    from mvrender.pipeline import Request, read_song
 
-    profile = load_profile("default")
-    kit = profile.apply(load_kit(kit_name))
-    reading = read_performance(DEMO_MID, kit, profile.spec.hands)
-    return kit, pose_library(kit, profile), reading
+    return read_song(Request(midi=DEMO_MID, kit=kit_name))
 
 
 def render_case(case: Case, extra: tuple[str, ...] = ()) -> np.ndarray:
     """(54, 96, 3) float32 linear radiance of one golden case, rounded to half floats as stored."""
-    from mvrender.animation.motion import compute_motion
     from mvrender.config import load_config
-    from mvrender.video.frames import FrameRenderer
+    from mvrender.pipeline import frame_renderer
 
-    kit, lib, reading = _song(case.kit)
+    song = _song(case.kit)
     cfg = load_config(BASE, list(case.sets) + list(extra))
-    motion = compute_motion(reading.performance, kit, lib, np.array([case.time]))
-    linear, _ = FrameRenderer(kit, lib, cfg, motion, reading=reading).render(0)
+    linear, _ = frame_renderer(song, cfg, song.motion(np.array([case.time]))).render(0)
     return linear.astype(np.float16).astype(np.float32)
 
 

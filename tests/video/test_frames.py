@@ -18,24 +18,17 @@ TINY = ["render.width=32", "render.height=18", "render.detail=0.3"]
 
 @pytest.fixture(scope="module")
 def song():
-    from mvrender.animation.kit import load_kit
-    from mvrender.animation.perform import read_performance
-    from mvrender.animation.poses import pose_library
-    from mvrender.animation.profile import load_profile
+    from mvrender.pipeline import Request, read_song
 
-    profile = load_profile("default")
-    kit = profile.apply(load_kit("rock"))
-    return kit, pose_library(kit, profile), read_performance(DEMO_MID, kit, profile.spec.hands)
+    return read_song(Request(midi=DEMO_MID))
 
 
 def _renderer(song, config="draft", sets=(), times=(2.0,), reading=True):
-    from mvrender.animation.motion import compute_motion
-    from mvrender.video.frames import FrameRenderer
+    from mvrender.pipeline import frame_renderer
 
-    kit, lib, r = song
     cfg = load_config(config, [*TINY, *sets])
-    motion = compute_motion(r.performance, kit, lib, np.asarray(times, dtype=np.float64))
-    return FrameRenderer(kit, lib, cfg, motion, reading=r if reading else None)
+    motion = song.motion(np.asarray(times, dtype=np.float64))
+    return frame_renderer(song, cfg, motion, exact_subframes=reading)
 
 
 # -- config -------------------------------------------------------------------------------------------------
@@ -155,31 +148,28 @@ def test_every_rig_renders_its_own_view(song):
             if a < b:
                 assert relative_mse(images[a], images[b]) > 1e-3, (a, b)
     auto = _renderer(song, "draft", ["camera.rig='auto'"], times=(11.6,))
-    assert auto.shots is not None and auto.render(0)[1].mean() > 5
+    assert auto.staging.shots is not None and auto.render(0)[1].mean() > 5
 
 
 @pytest.mark.slow
 def test_thin_lens_focus_is_written_per_frame(song):
     fr = _renderer(song, "draft", ["camera.rig='handheld'", "camera.aperture=0.02", "camera.focus='hands'"],
                    times=(2.0, 2.5))
-    assert "camera.focus_distance" in fr.updater.params
+    assert "camera.focus_distance" in fr.scene.updater.params
     fr.render(0)
-    first = float(fr.updater.params["camera.focus_distance"][0])
+    first = float(fr.scene.updater.params["camera.focus_distance"][0])
     fr.render(1)
-    second = float(fr.updater.params["camera.focus_distance"][0])
+    second = float(fr.scene.updater.params["camera.focus_distance"][0])
     assert first == pytest.approx(fr.camera(0).focus_distance[0], rel=1e-6)
     assert second == pytest.approx(fr.camera(1).focus_distance[0], rel=1e-6) and abs(first - second) > 1e-3
 
 
 @pytest.mark.slow
 def test_motion_blur_samples_sub_frames_at_the_same_total_spp(song):
-    from mvrender.animation.motion import compute_motion
-
-    kit, lib, r = song
     t = 11.6                     # inside the tom fill: the sticks move at metres per second
     blur = _renderer(song, "preview", ["render.motion_blur=0.5", "render.motion_samples=4"], times=(t,))
     assert blur.K == 4 and sum(blur.spp_k) == blur.cfg.render.spp
-    exact = compute_motion(r.performance, kit, lib, blur.sub_times)
+    exact = song.motion(blur.sub_times)
     np.testing.assert_allclose(blur.subframe_motion(0).site("stick_tip.R"), exact.site("stick_tip.R"), atol=1e-6)
     travel = np.linalg.norm(np.diff(exact.site("stick_tip.R"), axis=0), axis=1).sum()
     assert travel > 0.01         # centimetres within the shutter: the stick streaks
@@ -197,9 +187,8 @@ def test_motion_blur_samples_sub_frames_at_the_same_total_spp(song):
 @pytest.mark.slow
 def test_a_fixed_seed_keeps_static_pixels_still_and_per_frame_seeds_do_not(song):
     from mvrender.animation.motion import Motion
-    from mvrender.video.frames import FrameRenderer
+    from mvrender.pipeline import frame_renderer
 
-    kit, lib, r = song
     fr = _renderer(song, "draft", ["render.denoise='off'"])
     m = fr.motion
     frozen = Motion(np.array([2.0, 3.0]), m.joint_names, m.joint_world[[0, 0]], m.part_names,
@@ -208,7 +197,7 @@ def test_a_fixed_seed_keeps_static_pixels_still_and_per_frame_seeds_do_not(song)
     for per_frame in (False, True):
         cfg = load_config("draft", [*TINY, "render.denoise='off'", f"render.seed_per_frame={str(per_frame).lower()}",
                                     "camera.rig='front'"])
-        f = FrameRenderer(kit, lib, cfg, frozen, reading=r)
+        f = frame_renderer(song, cfg, frozen)
         diff[per_frame] = relative_mse(f.render_linear(1), f.render_linear(0))
     assert diff[False] < 1e-9 < 1e-3 < diff[True]   # (1e-9: the order of parallel film accumulation)
 
@@ -254,5 +243,5 @@ def test_sub_frames_are_computed_per_block_of_frames(song):
         sub = fr.sub_times[2 * i:2 * i + 2]
         np.testing.assert_allclose(sub, times[i] + np.array([-0.125, 0.125]) / 24)
         np.testing.assert_allclose(fr.subframe_motion(i).frame_times, sub)
-        np.testing.assert_allclose(fr.camera(i).to_world, camera_track(fr.cfg.camera, sub, fr.grid).to_world)
+        np.testing.assert_allclose(fr.camera(i).to_world, camera_track(fr.cfg.camera, sub, fr.staging.plan.grid).to_world)
     assert fr.render(BLOCK + 5)[1].shape == (18, 32, 3)

@@ -435,11 +435,11 @@ def _job():
     """The SceneJob the CLI builds for TINY renders of the demo with its audio (frames are song frames)."""
     import tempfile
 
-    from mvrender.video.render import plan_render
+    from mvrender.pipeline import Request, plan_render
 
     overrides = [a for a in TINY if a.startswith("render.")]
-    plan = plan_render(midi=DEMO_MID, audio=DEMO_WAV, overrides=overrides, force=True,
-                       output=Path(tempfile.gettempdir()) / "mvrender-unused.mp4")
+    plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, overrides=overrides, force=True,
+                       output=Path(tempfile.gettempdir()) / "mvrender-unused.mp4"))
     return plan.job
 
 

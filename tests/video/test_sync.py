@@ -51,10 +51,10 @@ def contact_frames(motion, t_max: float) -> list[tuple[float, str, int]]:
 
 
 def song_motion(overrides=()):
-    from mvrender.video.render import plan_render
+    from mvrender.pipeline import Request, plan_render
 
-    plan = plan_render(midi=DEMO_MID, audio=DEMO_WAV, overrides=[a for a in TINY if a.startswith("render.")],
-                       force=True, output=Path("/nonexistent/unused.mp4"))
+    plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, overrides=[a for a in TINY if a.startswith("render.")],
+                       force=True, output=Path("/nonexistent/unused.mp4")))
     return plan.job.motion
 
 

@@ -1,0 +1,360 @@
+"""The flow every command goes through: a Request → the song read (animation) → its Motion → the scene
+(scene) → frames and the MP4 (video).
+
+    req = Request(midi=Path("song.mid"), audio=Path("song.wav"), config="preview")
+    song = read_song(req)                    # kit, profile, what is played (events, limbs, meter)
+    motion = song.motion(times)              # the animation stage's product (DESIGN.md's Motion)
+    renderer = frame_renderer(song, cfg, motion)   # a loaded scene, any frame of that Motion
+    render(req)                              # the whole job: checked inputs, frames, mux with audio
+
+The CLI only turns arguments into a Request and prints what these functions return. Every function
+raises MvrenderError (one line, exit code 2) for bad input before anything is written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from mvrender.animation.grid import SongGrid
+from mvrender.animation.kit import Kit, load_kit
+from mvrender.animation.motion import Motion
+from mvrender.animation.perform import MotionSource, Reading, frame_times, read_performance
+from mvrender.animation.poses import PoseLibrary, library_path, pose_library
+from mvrender.animation.profile import Profile, load_profile
+from mvrender.config import Config, load_config
+from mvrender.errors import JobError, MvrenderError
+
+OUT_DIR = Path("out")
+RING_OUT_S = 1.5           # seconds of video after the last hit when there is no audio to follow
+SAMPLE_RATE = 44100        # the synthesised drums' sample rate
+
+
+@dataclass(frozen=True)
+class ExecutorOptions:
+    """Where frames render: ``kind`` "local" (worker processes here) or "ray" (actors on a cluster)."""
+
+    kind: str = "local"
+    workers: int | None = None
+    threads: int | None = None
+    address: str | None = None
+    ray_cpus_per_actor: float = 2.0
+    ray_gpus_per_actor: float = 0.0
+
+
+@dataclass(frozen=True)
+class Request:
+    """What a user asked for, as the command line says it (names and paths, nothing loaded yet)."""
+
+    midi: Path
+    kit: str | Path = "rock"
+    profile: str | Path = "default"
+    hands: str | None = None                   # None: the profile's
+    drum_channel: int | None = None
+    track: str | int | None = None
+    sequence: int | None = None
+    config: str | Path = "preview"
+    overrides: tuple[str, ...] = ()
+    audio: Path | None = None
+    no_audio: bool = False
+    audio_offset: float = 0.0
+    output: Path | None = None
+    frames: tuple[int, int | None] | None = None
+    work_dir: Path | None = None
+    force: bool = False
+    quiet: bool = False
+    resume: bool = True
+    executor: ExecutorOptions = field(default_factory=ExecutorOptions)
+    variant: str | None = None                 # None: cuda_ad_rgb with a GPU, else llvm_ad_rgb
+
+    def __post_init__(self):
+        object.__setattr__(self, "overrides", tuple(self.overrides))
+
+    @classmethod
+    def of(cls, **kw) -> "Request":
+        """A Request from keywords, ignoring those that are not Request fields (e.g. a parsed argparse
+        namespace's ``command``); None values take the field's default."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in kw.items() if k in names and v is not None})
+
+
+# -- stage 1: the song ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Song:
+    """The song read for one kit and drummer: what is played, and the stages' inputs derived from it."""
+
+    kit: Kit
+    profile: Profile
+    hands: str
+    reading: Reading
+
+    @cached_property
+    def library(self) -> PoseLibrary:
+        """The drummer's solved poses on this kit (loaded, or solved once and stored)."""
+        return pose_library(self.kit, self.profile)
+
+    @cached_property
+    def grid(self) -> SongGrid:
+        return SongGrid.from_midi(self.reading.midi)
+
+    @property
+    def duration_s(self) -> float:
+        return self.reading.performance.duration_s
+
+    def motion_at(self) -> MotionSource:
+        """The Motion at any times (picklable: render workers compute their sub-frames with it)."""
+        return MotionSource(self.reading.performance, self.kit, self.library)
+
+    def motion(self, times: np.ndarray) -> Motion:
+        return self.motion_at()(times)
+
+
+def kit_and_profile(req: Request) -> tuple[Kit, Profile]:
+    """The kit as the request's drummer plays it (the profile may mirror or adjust it)."""
+    profile = load_profile(req.profile)
+    return profile.apply(load_kit(req.kit)), profile
+
+
+def read_song(req: Request, kit: Kit | None = None, profile: Profile | None = None) -> Song:
+    """Read the MIDI file and assign limbs (MidiError / KitError for bad input)."""
+    if kit is None or profile is None:
+        kit, profile = kit_and_profile(req)
+    hands = req.hands or profile.spec.hands
+    reading = read_performance(req.midi, kit, hands, drum_channel=req.drum_channel, track=req.track,
+                               sequence=req.sequence)
+    return Song(kit=kit, profile=profile, hands=hands, reading=reading)
+
+
+def config_of(req: Request) -> Config:
+    return load_config(req.config, req.overrides)
+
+
+# -- stage 2: the Motion ----------------------------------------------------------------------------------
+def motion_times(times_file: Path | None, duration_s: float, fps: float) -> np.ndarray:
+    """The times a Motion is sampled at: one per line of ``times_file``, or every frame at ``fps``."""
+    if times_file is None:
+        return frame_times(duration_s, fps)
+    try:
+        times = np.loadtxt(times_file, dtype=np.float64, ndmin=1)
+    except (OSError, ValueError) as exc:
+        raise MvrenderError(f"expected one time in seconds per line ({exc})", path=times_file) from None
+    if times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < 0):
+        raise MvrenderError("times must be finite seconds >= 0, at least one", path=times_file)
+    return times
+
+
+# -- stage 3: the scene, and frames of it -------------------------------------------------------------------
+def scene_plan(song: Song, cfg: Config, events: np.ndarray):
+    """What the scene of this song is built from (scene.view.ScenePlan)."""
+    from mvrender.scene.view import ScenePlan
+
+    return ScenePlan(kit=song.kit, skeleton=song.library.skeleton, cfg=cfg, events=events, grid=song.grid)
+
+
+def frame_renderer(song: Song, cfg: Config, motion: Motion, *, exact_subframes: bool = True,
+                   variant: str | None = None):
+    """A FrameRenderer for frames of ``motion``: motion-blur sub-frames computed exactly from the song
+    (``exact_subframes``) or interpolated between ``motion``'s frames."""
+    from mvrender.video.frames import FrameRenderer
+
+    return FrameRenderer(scene_plan(song, cfg, motion.events), motion,
+                         song.motion_at() if exact_subframes else None, variant)
+
+
+def still(req: Request, time_s: float, output: Path) -> Path:
+    """One frame of the song at ``time_s`` → ``output`` (.png sRGB or .exr linear), written atomically."""
+    from mvrender.video.frames import check_still_args, write_still
+
+    cfg = config_of(req)
+    song = read_song(req)
+    check_still_args(output, time_s)
+    motion = song.motion(np.array([float(time_s)]))
+    linear, rgb = frame_renderer(song, cfg, motion, variant=req.variant).render(0)
+    return write_still(output, linear, rgb, exr_half=cfg.output.exr_half)
+
+
+# -- stage 4: the render job --------------------------------------------------------------------------------
+@dataclass
+class RenderPlan:
+    """A checked render: what ``render`` runs (tests and benchmarks use it to build the same job)."""
+
+    spec: object                # video.jobs.JobSpec
+    job: object                 # video.executors.SceneJob
+    executor: object            # video.executors.Executor
+    song: Song
+    audio: Path | None          # the user's audio, or None (synthesised drums, or silence with no_audio)
+    audio_offset: float
+    no_audio: bool
+    n_song_frames: int
+
+
+def render(req: Request) -> Path:
+    """The whole render: every input is checked (MvrenderError, nothing written) before any output.
+
+    The video lasts as long as the audio placed at ``audio_offset`` (or the MIDI plus a ring-out when
+    there is no audio), within one frame. Without ``audio`` the drum synthesiser plays the part, unless
+    ``no_audio``. Frames are song frames: ``frames=(A, B)`` renders song frames A..B-1, with the audio
+    of that stretch."""
+    return run_plan(plan_render(req)).output
+
+
+def plan_render(req: Request) -> RenderPlan:
+    """Read and check every input; build the job. Raises MvrenderError (one line) and writes nothing."""
+    from mvrender.scene.stage import load_stage
+    from mvrender.video.executors import SceneJob, make_executor
+
+    cfg = config_of(req)
+    kit, profile = kit_and_profile(req)
+    load_stage(cfg.stage)  # a bad stage file is an error now, not in a worker
+    song = read_song(req, kit, profile)
+    output, work_dir = _output_paths(req)
+    times = frame_times(max(_video_duration(req, song), 1.0 / cfg.render.fps), cfg.render.fps)
+    start, stop = req.frames if req.frames is not None else (0, None)
+    stop = len(times) if stop is None else min(stop, len(times))
+    if start >= stop:
+        raise MvrenderError(f"frames {start}:{stop} are outside the song's {len(times)} frames", field="--frames")
+    executor = make_executor(req.executor)
+    # The Motion of the whole song (it is cheap): Motion frame i is song frame i, so a frame's pixels
+    # (and its sampler seed) do not depend on which stretch of the song a run renders.
+    motion = song.motion(times)
+    spec = _job_spec(req, song, cfg, motion, output, work_dir, range(start, stop))
+    job = SceneJob(plan=scene_plan(song, cfg, motion.events), motion=motion, motion_at=song.motion_at(),
+                   variant=req.variant)
+    return RenderPlan(spec=spec, job=job, executor=executor, song=song,
+                      audio=Path(req.audio) if req.audio is not None else None,
+                      audio_offset=float(req.audio_offset), no_audio=bool(req.no_audio),
+                      n_song_frames=len(times))
+
+
+def _output_paths(req: Request) -> tuple[Path, Path]:
+    """(the MP4, the work dir), checked: an .mp4 name, not an existing file unless ``force``."""
+    output = Path(req.output) if req.output is not None else OUT_DIR / f"{Path(req.midi).stem}.mp4"
+    if output.suffix.lower() != ".mp4":
+        raise MvrenderError(f"the output must be an .mp4 file, got {output.suffix or 'no suffix'}",
+                            path=output, field="-o")
+    work_dir = Path(req.work_dir) if req.work_dir is not None else output.with_name(f"{output.stem}.frames")
+    if output.exists() and not req.force:
+        raise JobError("exists; use --force to overwrite it", path=output)
+    return output, work_dir
+
+
+def _video_duration(req: Request, song: Song) -> float:
+    """Seconds of video: the audio as placed by ``audio_offset``, or the part plus a ring-out."""
+    from mvrender.video.audio import probe_audio
+
+    offset = req.audio_offset
+    if not np.isfinite(offset):
+        raise MvrenderError(f"{offset} is not a number of seconds", field="--audio-offset")
+    if req.audio is None:
+        if offset != 0.0:
+            raise MvrenderError("shifts the audio given with --audio; without it the synthesised drums are "
+                                "in time with the MIDI", field="--audio-offset")
+        return song.duration_s + RING_OUT_S
+    audio_s = probe_audio(req.audio).duration_s
+    if audio_s + offset <= 0:
+        raise MvrenderError(f"an offset of {offset:g} s leaves none of the {audio_s:.3f} s of audio",
+                            path=req.audio, field="--audio-offset")
+    return audio_s + offset
+
+
+def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Path, work_dir: Path,
+              frames: range):
+    """The job's identity: what its frames depend on (compared on resume) and what is only recorded."""
+    from mvrender.resources import data_dir
+    from mvrender.video.jobs import JobSpec, array_hash, file_hash, text_hash
+
+    stage_file = Path(cfg.stage) if Path(cfg.stage).suffix == ".toml" else data_dir("scenes") / f"{cfg.stage}.toml"
+    poses_file = library_path(song.kit, song.profile.name)
+    audio = req.audio
+    return JobSpec(
+        name=Path(req.midi).stem, output=output, work_dir=work_dir, frames=frames, force=req.force,
+        quiet=req.quiet, resume=req.resume,
+        inputs={"midi": file_hash(Path(req.midi)), "kit": file_hash(song.kit.path), "hands": song.hands,
+                "profile": file_hash(song.profile.path) if song.profile.path else "-",
+                "poses": file_hash(poses_file) if poses_file.exists() else "-",
+                "config": text_hash(cfg.model_dump_json(exclude={"output", "name", "description"})),
+                "stage": file_hash(stage_file) if stage_file.exists() else "-",
+                # what is played (the note map and the limb assignment included); not the song's length
+                "events": array_hash(motion.events)},
+        # the audio and the encoder settings do not change a frame: they are recorded, not compared
+        recorded={"audio": file_hash(audio) if audio is not None else ("none" if req.no_audio else "synthesised"),
+                  "audio_offset": repr(req.audio_offset), "output": text_hash(cfg.output.model_dump_json())})
+
+
+def run_plan(plan: RenderPlan):
+    """Lock the work dir, check its manifest, write the synthesised drums if needed, render, encode."""
+    from mvrender.video.jobs import WorkDirLock, prepare_work_dir, run_job
+
+    spec, cfg = plan.spec, plan.job.cfg
+    with WorkDirLock(spec.work_dir):
+        prepare_work_dir(spec)  # refuses to mix frames before anything is written
+        if plan.no_audio:
+            audio_path, offset = None, 0.0
+        elif plan.audio is None:
+            audio_path = synthesised_audio(plan.song, spec.work_dir / "drums.wav",
+                                           plan.n_song_frames / cfg.render.fps)
+            offset = 0.0
+        else:
+            audio_path, offset = plan.audio, plan.audio_offset
+        return run_job(spec, plan.job, plan.executor, audio_path=audio_path, audio_offset_s=offset,
+                       crf=cfg.output.crf, preset=cfg.output.preset, locked=True)
+
+
+def synthesised_audio(song: Song, path: Path, duration_s: float) -> Path:
+    """No audio given: the project's drum synthesiser plays the part, so the video always has sound."""
+    from mvrender.video.audio import synthesize, write_wav
+
+    write_wav(path, synthesize(song.reading.performance.events, duration_s, SAMPLE_RATE), SAMPLE_RATE)
+    return path
+
+
+# -- what was read ---------------------------------------------------------------------------------------
+def check_report(song: Song) -> dict:
+    """``mvrender check``: tempo, meter, events per type and limb, drops, warnings."""
+    midi, asg, perf = song.reading.midi, song.reading.assignment, song.reading.performance
+    per_type: dict[str, int] = {}
+    per_limb: dict[str, int] = {}
+    for e, limb in zip(perf.events, perf.limbs):
+        per_type[e.type] = per_type.get(e.type, 0) + 1
+        per_limb[limb] = per_limb.get(limb, 0) + 1
+    return {
+        "file": str(midi.path), "kit": song.kit.name, "duration_s": round(midi.duration_s, 3),
+        "tempo_changes": len(midi.tempo_changes),
+        "first_bpm": round(midi.tempo_changes[0][1], 2) if midi.tempo_changes else None,
+        "time_signatures": [f"{n}/{d}@{t:.2f}s" for t, n, d in midi.time_signatures],
+        "drum_channel": midi.drum_channel, "track": midi.track, "note_map": midi.note_map_name,
+        "events_read": len(midi.events), "events_played": len(perf.events),
+        "per_type": dict(sorted(per_type.items())), "per_limb": dict(sorted(per_limb.items())),
+        "dropped": [{"index": i, "reason": r} for i, r in asg.dropped],
+        "unmapped_notes": {str(k): v for k, v in sorted(midi.unmapped.items())},
+        "doubles_removed": midi.doubles_removed, "warnings": list(midi.warnings),
+    }
+
+
+def shot_list(song: Song, cfg: Config) -> list:
+    """The auto-director's shots for this song (what ``camera.rig = "auto"`` renders)."""
+    from mvrender.scene.director import events_array, plan_shots
+
+    return plan_shots(events_array(song.reading.performance), song.grid, song.kit, cfg.camera)
+
+
+def solve_poses(req: Request) -> tuple[Path, PoseLibrary]:
+    """Solve the drummer's pose library on the kit again (hand edits kept) and store it."""
+    kit, profile = kit_and_profile(req)
+    return library_path(kit, profile.name), pose_library(kit, profile, resolve=True)
+
+
+def demo_request(*, config: str = "preview", overrides=(), output: Path = Path("out/demo.mp4"),
+                 quiet: bool = False) -> Request:
+    """The bundled demo song (written and synthesised on first use where the data folder has none)."""
+    from mvrender.demo_song import make_demo_assets
+    from mvrender.resources import data_dir, generated_dir
+
+    midi, wav = data_dir("demo") / "demo.mid", data_dir("demo") / "demo.wav"
+    if not (midi.exists() and wav.exists()):
+        midi, wav = make_demo_assets(generated_dir("demo"))
+    return Request(midi=midi, audio=wav, kit="rock", hands="optimal", config=config, overrides=tuple(overrides),
+                   output=Path(output), force=True, quiet=quiet)
