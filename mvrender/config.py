@@ -19,7 +19,7 @@ from typing import Any, Literal
 import pydantic
 
 from mvrender.errors import ConfigError
-from mvrender.tomlio import Frozen, key_path, model_in, read_toml, validate
+from mvrender.tomlio import Frozen, read_toml, validate
 from mvrender.resources import data_dir
 
 
@@ -53,7 +53,8 @@ class RenderConfig(Strict):
         "fast", description="OIDN on the CPU: 'fast' is ~2x quicker for +3% error (measured, see frames.py)")
     tonemap: Literal["srgb", "filmic"] = "filmic"
     exposure: float = pydantic.Field(0.0, ge=-10.0, le=10.0, description="stops")
-    motion_blur: float = pydantic.Field(0.0, ge=0.0, le=1.0, description="shutter, fraction of a frame; 0 = off")
+    motion_blur: float = pydantic.Field(0.0, ge=0.0, le=1.0,
+                                        description="shutter, fraction of a frame; 0 = off")
     motion_samples: int = pydantic.Field(
         2, ge=1, le=64, description="sub-frames averaged when motion_blur > 0 (the frame's spp is split)")
     detail: float = pydantic.Field(1.0, gt=0.1, le=4.0, description="mesh tessellation scale")
@@ -64,7 +65,8 @@ class RenderConfig(Strict):
     @pydantic.model_validator(mode="after")
     def _even(self):
         if self.width % 2 or self.height % 2:
-            raise ValueError(f"width and height must be even for H.264 yuv420p, got {self.width}x{self.height}")
+            raise ValueError(
+                f"width and height must be even for H.264 yuv420p, got {self.width}x{self.height}")
         return self
 
     @property
@@ -107,7 +109,8 @@ class DirectorConfig(Strict):
         ("three-quarter", "front", "hihat-close", "kick-cam", "overhead", "orbit"),
         description="the rigs to cut between; the first opens the song")
     phrase_bars: int = pydantic.Field(4, ge=1, le=256, description="cut on the downbeat of every phrase")
-    min_shot_bars: float = pydantic.Field(1.0, ge=1.0, le=256.0, description="never two cuts closer than this")
+    min_shot_bars: float = pydantic.Field(1.0, ge=1.0, le=256.0,
+                                          description="never two cuts closer than this")
     crash_after_fill: bool = pydantic.Field(True, description="cut on a crash that ends a fill")
     fill_cut: bool = pydantic.Field(True, description="cut into a fill when it is long enough")
     seed: int = pydantic.Field(0, ge=0, description="breaks ties between equally good shots")
@@ -129,7 +132,8 @@ class CameraConfig(Strict):
     target: Vec3 | None = None
     aperture: float = pydantic.Field(0.0, ge=0.0, le=0.5, description="thin-lens radius, metres; 0 = pinhole")
     focus: Literal["snare", "hands", "target", "distance"] = "snare"
-    focus_distance: float | None = pydantic.Field(None, gt=0.05, le=1000.0, description="metres, focus='distance'")
+    focus_distance: float | None = pydantic.Field(None, gt=0.05, le=1000.0,
+                                                  description="metres, focus='distance'")
     orbit_bars: float = pydantic.Field(8.0, gt=0.0, le=4096.0, description="bars per turn of the orbit rig")
     handheld: float = pydantic.Field(0.03, ge=0.0, le=1.0, description="metres of sway of the handheld rig")
     handheld_speed: float = pydantic.Field(1.0, gt=0.0, le=20.0, description="scales the sway's frequencies")
@@ -274,49 +278,9 @@ def load_config(name_or_path: str | Path = "preview", overrides: list[str] | tup
     return validate_config(data, where)
 
 
-# -- one-line messages ------------------------------------------------------------------------------------
-_RANGE = {"greater_than", "greater_than_equal", "less_than", "less_than_equal"}
-_TYPES = {"int_parsing": "an integer", "int_from_float": "an integer", "int_type": "an integer",
-          "float_parsing": "a number", "float_type": "a number", "bool_parsing": "true or false",
-          "bool_type": "true or false", "string_type": "a string", "tuple_type": "an array",
-          "list_type": "an array", "model_type": "a table", "dict_type": "a table", "model_attributes_type": "a table"}
-
-
 def validate_config(data: dict[str, Any], where: str | Path) -> Config:
-    """Validate ``data`` as a Config; the first problem becomes a one-line ConfigError."""
-    data = _tuples(data)
-    try:
-        return Config.model_validate(data)
-    except pydantic.ValidationError as exc:
-        first = exc.errors(include_url=False)[0]
-        loc = key_path(first["loc"]) or "(top level)"
-        value = first.get("input")
-        if first["type"] in _RANGE:
-            raise ConfigError(f"{_show(value)} is out of range {_range_text(first['loc'])}", path=where,
-                              field=loc) from None
-        if first["type"] == "literal_error":
-            allowed = first.get("ctx", {}).get("expected", "")
-            raise ConfigError(f"{_show(value)} is not allowed (allowed: {allowed})", path=where, field=loc) from None
-        if first["type"] in _TYPES and not isinstance(value, dict):
-            raise ConfigError(f"{_show(value)} is not {_TYPES[first['type']]}", path=where, field=loc) from None
-        if first["type"] == "too_short" or first["type"] == "too_long":
-            n = first.get("ctx", {}).get("min_length") or first.get("ctx", {}).get("max_length")
-            raise ConfigError(f"{_show(value)} must have {n} elements", path=where, field=loc) from None
-        if first["type"] == "missing" and first["loc"] and isinstance(first["loc"][-1], int):
-            parent = _value_at(data, first["loc"][:-1])
-            raise ConfigError(f"{_show(parent)} has too few elements", path=where,
-                              field=key_path(first["loc"][:-1])) from None
-        if first["type"] == "value_error":
-            msg = str(first.get("ctx", {}).get("error", first["msg"]))
-            raise ConfigError(msg, path=where, field=loc) from None
-    return validate(data, Config, where, ConfigError)  # other kinds: the shared wording
-
-
-def _show(value) -> str:
-    """A value as the user wrote it (arrays as [..])."""
-    def lists(v):
-        return [lists(x) for x in v] if isinstance(v, (tuple, list)) else v
-    return repr(lists(value))
+    """Validate ``data`` as a Config; the first problem becomes a one-line ConfigError (validation.py)."""
+    return validate(_tuples(data), Config, where, ConfigError)
 
 
 def _tuples(value):
@@ -328,15 +292,6 @@ def _tuples(value):
     return value
 
 
-def _value_at(data, loc: tuple):
-    for part in loc:
-        try:
-            data = data[part]
-        except (KeyError, IndexError, TypeError):
-            return None
-    return data
-
-
 def _shown(path: Path) -> str:
     """A path as the user typed it: relative to the working directory when inside it."""
     try:
@@ -344,38 +299,3 @@ def _shown(path: Path) -> str:
     except ValueError:
         return str(path)
 
-
-def _range_text(loc: tuple) -> str:
-    """'1..179', '> 0 .. 240', … for the numeric field at ``loc``."""
-    info = _field_at(Config, loc)
-    lo = hi = None
-    lo_open = hi_open = False
-    for m in getattr(info, "metadata", ()):
-        for attr, is_lo, open_ in (("ge", True, False), ("gt", True, True), ("le", False, False),
-                                   ("lt", False, True)):
-            v = getattr(m, attr, None)
-            if v is not None:
-                if is_lo:
-                    lo, lo_open = v, open_
-                else:
-                    hi, hi_open = v, open_
-    fmt = lambda x: f"{x:g}"  # noqa: E731
-    if lo is not None and hi is not None and not lo_open and not hi_open:
-        return f"{fmt(lo)}..{fmt(hi)}"
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {fmt(lo)}")
-    if hi is not None:
-        parts.append(f"{'<' if hi_open else '<='} {fmt(hi)}")
-    return " and ".join(parts) or "(see the docs)"
-
-
-def _field_at(model, loc: tuple):
-    current, info = model, None
-    for part in loc:
-        fields = getattr(current, "model_fields", None)
-        if isinstance(part, int) or fields is None or part not in fields:
-            continue
-        info = fields[part]
-        current = model_in(info.annotation)
-    return info

@@ -1,7 +1,7 @@
 """Load TOML files into validated, frozen pydantic models, with one-line errors.
 
-Every error names the file, the key path and what was found and what is allowed, e.g.
-``configs/x.toml: camera.fov: 260 is out of range 1..179`` (the model's own message).
+Every error names the file, the key path, the value found and what is allowed, in one wording for
+every kind of file, e.g. ``kits/x.toml: pieces.snare.diameter: 5 is out of range > 0.05 and < 1.2``.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Any, TypeVar
 import pydantic
 
 from mvrender.errors import MvrenderError
+from mvrender.validation import describe
 
 M = TypeVar("M", bound=pydantic.BaseModel)
 
@@ -38,54 +39,15 @@ def read_toml(path: Path, error: type[MvrenderError]) -> dict[str, Any]:
         raise error(f"not valid TOML (not UTF-8 text: {exc.reason})", path=path) from None
 
 
-def key_path(loc: tuple) -> str:
-    return ".".join(str(p) for p in loc if not (isinstance(p, str) and p.startswith("function-")))
-
-
 def validate(data: dict[str, Any], model: type[M], path: Path | str, error: type[MvrenderError]) -> M:
-    """Validate ``data`` as ``model``; the first problem becomes a one-line ``error``."""
+    """Validate ``data`` as ``model``; the first problem becomes a one-line ``error`` (see validation.py)."""
     try:
         return model.model_validate(data)
     except pydantic.ValidationError as exc:
-        first = exc.errors(include_url=False)[0]
-        loc = key_path(first["loc"]) or "(top level)"
-        msg = first["msg"]
-        if first["type"] == "extra_forbidden":
-            allowed = _allowed_keys(model, first["loc"][:-1])
-            msg = f"unknown key{(' (allowed: ' + ', '.join(allowed) + ')') if allowed else ''}"
-        elif "input" in first and not isinstance(first["input"], (dict, list)):
-            msg = f"{first['input']!r}: {msg}"
-        raise error(msg, path=path, field=loc) from None
+        field, message = describe(exc, model, data)
+        raise error(message, path=path, field=field) from None
 
 
 def load_model(path: Path, model: type[M], error: type[MvrenderError]) -> M:
     return validate(read_toml(path, error), model, path, error)
 
-
-def _allowed_keys(model: type[pydantic.BaseModel], loc: tuple) -> list[str]:
-    """Field names of the sub-model at ``loc`` (best effort, for the error text)."""
-    current: Any = model
-    for part in loc:
-        if isinstance(part, int) or current is None:
-            return []
-        fields = getattr(current, "model_fields", None)
-        if fields is None:
-            return []
-        if part in fields:
-            current = model_in(fields[part].annotation)
-        else:  # a dict of models: the key is a user name
-            current = current if hasattr(current, "model_fields") else None
-    if current is None or not hasattr(current, "model_fields"):
-        return []
-    return sorted(current.model_fields)
-
-
-def model_in(annotation: Any):
-    """The pydantic model class a field annotation holds (directly, or inside Optional/list/…), or None."""
-    if isinstance(annotation, type) and issubclass(annotation, pydantic.BaseModel):
-        return annotation
-    for arg in getattr(annotation, "__args__", ()) or ():
-        found = model_in(arg)
-        if found is not None:
-            return found
-    return None

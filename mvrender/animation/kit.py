@@ -374,7 +374,7 @@ def load_kit(name_or_path: str | Path) -> Kit:
     if "mirror_of" in data:
         base_name = data["mirror_of"]
         if not isinstance(base_name, str):
-            raise KitError(f"{base_name!r}: expected a kit name", path=path, field="mirror_of")
+            raise KitError(f"{base_name!r} is not a kit name", path=path, field="mirror_of")
         base_path = kit_path(base_name if base_name.endswith(".toml") else base_name, relative_to=path.parent)
         base = read_toml(base_path, KitError)
         if "mirror_of" in base:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import pydantic
 
@@ -35,7 +35,8 @@ Grip = Literal["matched", "traditional"]
 
 
 class Body(Frozen):
-    height: float = pydantic.Field(REFERENCE_HEIGHT, ge=1.3, le=2.2, description="metres, scales every length")
+    height: float = pydantic.Field(REFERENCE_HEIGHT, ge=1.3, le=2.2,
+                                   description="metres, scales every length")
     upper_arm: float | None = pydantic.Field(None, ge=0.18, le=0.42)
     forearm: float | None = pydantic.Field(None, ge=0.16, le=0.38)
     thigh: float | None = pydantic.Field(None, ge=0.3, le=0.6)
@@ -57,15 +58,7 @@ class ProfileSpec(Frozen):
     stroke_height: float = pydantic.Field(0.30, ge=0.05, le=0.6, description="metres")
     body: Body = Body()
     params: ParamOverrides = ParamOverrides()
-    elasticity: dict[str, float] = {}
-
-    @pydantic.field_validator("elasticity")
-    @classmethod
-    def _el_range(cls, v: dict[str, float]):
-        for k, x in v.items():
-            if not 0.0 <= x <= 1.0:
-                raise ValueError(f"elasticity of {k} must be in 0..1, got {x}")
-        return v
+    elasticity: dict[str, Annotated[float, pydantic.Field(ge=0.0, le=1.0)]] = {}
 
 
 class ProfileFile(Frozen):

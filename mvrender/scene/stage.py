@@ -69,14 +69,20 @@ class Stage(Frozen):
         return out
 
 
-def load_stage(name_or_path: str | Path) -> Stage:
+def stage_path(name_or_path: str | Path) -> Path:
+    """The .toml file a stage name (``scenes/<name>.toml``) or a path stands for."""
     path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = data_dir("scenes") / f"{name_or_path}.toml"
-        if not path.exists():
-            known = sorted(p.stem for p in data_dir("scenes").glob("*.toml"))
-            raise SceneError(f"no such stage (known: {', '.join(known)})", path=path)
-    return load_model(path, Stage, SceneError)
+    if path.suffix == ".toml":
+        return path
+    path = data_dir("scenes") / f"{name_or_path}.toml"
+    if not path.exists():
+        known = sorted(p.stem for p in data_dir("scenes").glob("*.toml"))
+        raise SceneError(f"no such stage (known: {', '.join(known)})", path=path)
+    return path
+
+
+def load_stage(name_or_path: str | Path) -> Stage:
+    return load_model(stage_path(name_or_path), Stage, SceneError)
 
 
 def stage_meshes(stage: Stage):
