@@ -21,6 +21,7 @@ from pathlib import Path
 import mido
 
 from mvrender.animation.events import DrumEvent
+from mvrender.fsio import atomic_path
 
 __all__ = [
     "BPM", "PPQ", "DEMO_RING_OUT_S", "demo_events", "write_demo_midi", "read_demo_events",
@@ -143,14 +144,8 @@ def write_demo_midi(path: str | os.PathLike) -> Path:
     drums.append(mido.MetaMessage("end_of_track", time=0))
     mid.tracks.append(drums)
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.part")
-    try:
+    with atomic_path(path) as tmp:
         mid.save(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -184,14 +179,16 @@ def read_demo_events(path: str | os.PathLike) -> list[DrumEvent]:
 def make_demo_assets(directory: str | os.PathLike, sample_rate: int = 44100) -> tuple[Path, Path]:
     """Write ``demo.mid`` and ``demo.wav`` (synthesised from the MIDI, 1.5 s of ring-out
     after the last hit) into `directory`. Returns (midi_path, wav_path)."""
-    from mvrender.video.audio import synthesize, write_wav
+    from mvrender.video.audio import write_wav
+    from mvrender.video.synth import synthesize
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     midi_path = write_demo_midi(directory / "demo.mid")
     events = read_demo_events(midi_path)
     duration = max(e.time_s for e in events) + DEMO_RING_OUT_S
-    audio = synthesize(events, duration, sample_rate)
+    audio = synthesize([e.time_s for e in events], [e.type for e in events], [e.velocity01 for e in events],
+                       duration, sample_rate)
     wav_path = write_wav(directory / "demo.wav", audio, sample_rate)
     return midi_path, wav_path
 

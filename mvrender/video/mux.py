@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from mvrender.errors import AudioError, ConfigError, MvrenderError
-from mvrender.video.audio import decode_audio, ffmpeg_exe, probe_audio
+from mvrender.video import ffmpeg
+from mvrender.video.ffmpeg import decode_audio, probe_audio
 
 __all__ = [
     "VideoWriter", "VideoError", "VideoSizeError", "VideoInfo", "probe_video",
@@ -147,7 +148,7 @@ class VideoWriter:
         """Second pass: copy the video stream, encode the audio to exactly its length."""
         duration = float(self.n_frames / self.fps)
         cmd = [
-            ffmpeg_exe(), "-y", "-hide_banner", "-nostdin", "-v", "error",
+            ffmpeg.ffmpeg_exe(), "-y", "-hide_banner", "-nostdin", "-v", "error",
             "-i", str(self._video_part), "-i", str(self.audio_path),
             "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy",
             "-af", self._audio_filter(duration), "-c:a", "aac", "-b:a", self.audio_bitrate,
@@ -294,10 +295,6 @@ class VideoInfo:
     audio_codec: str | None
 
 
-_VIDEO_RE = re.compile(r"Stream #\d+:\d+[^:]*: Video: (?P<rest>.*)")
-_AUDIO_RE = re.compile(r"Stream #\d+:\d+[^:]*: Audio: (?P<rest>.*)")
-
-
 def _check_video_file(path) -> str:
     p = os.fspath(path)
     if not os.path.exists(p):
@@ -307,80 +304,30 @@ def _check_video_file(path) -> str:
     return p
 
 
-def _split_top(s: str) -> list[str]:
-    """Split an ffmpeg stream description at commas outside parentheses."""
-    out, depth, cur = [], 0, []
-    for ch in s:
-        if ch == "(":
-            depth += 1
-        elif ch == ")":
-            depth -= 1
-        if ch == "," and depth == 0:
-            out.append("".join(cur).strip())
-            cur = []
-        else:
-            cur.append(ch)
-    out.append("".join(cur).strip())
-    return out
-
-
-def _exact_fps(x: float) -> float:
-    for num in (24000, 30000, 48000, 60000, 120000):
-        if abs(x - num / 1001) < 0.006:
-            return num / 1001
-    return x
-
-
 def probe_video(path: str | os.PathLike) -> VideoInfo:
     """Probe a video with the ffmpeg binary: stream info from ``ffmpeg -i``, the exact
     frame count by decoding to the null muxer, the audio duration by decoding samples."""
     p = _check_video_file(path)
-    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-nostats", "-progress", "pipe:1", "-i", p,
+    cmd = [ffmpeg.ffmpeg_exe(), "-hide_banner", "-nostdin", "-nostats", "-progress", "pipe:1", "-i", p,
            "-map", "0:v:0", "-fps_mode", "passthrough", "-f", "null", "-"]
     proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True)
     stderr = proc.stderr.decode("utf-8", "replace")
-    head = stderr.split("Output #0")[0]
     if proc.returncode != 0:
-        lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
-        reason = lines[-1] if lines else "ffmpeg failed"
-        if reason.startswith(p + ":"):
-            reason = reason[len(p) + 1:].strip()
-        if "matches no streams" in stderr:
-            reason = "contains no video stream"
-        raise VideoError(f"cannot read video: {reason}", path=p)
-    vm = next((m for m in map(_VIDEO_RE.search, head.splitlines()) if m), None)
-    if vm is None:
+        raise VideoError(f"cannot read video: {ffmpeg.reason(stderr, p, 'video')}", path=p)
+    video = ffmpeg.video_stream(stderr)
+    if video is None:
         raise VideoError("contains no video stream", path=p)
-    parts = _split_top(vm.group("rest"))
-    video_codec = parts[0].split()[0] if parts and parts[0] else "unknown"
-    pix_fmt = parts[1].split("(")[0].strip() if len(parts) > 1 else "unknown"
-    width = height = 0
-    fps = 0.0
-    for part in parts:
-        m = re.match(r"(\d+)x(\d+)", part)
-        if m and not width:
-            width, height = int(m.group(1)), int(m.group(2))
-        m = re.match(r"([\d.]+)(k?) fps", part)
-        if m:
-            fps = float(m.group(1)) * (1000.0 if m.group(2) else 1.0)
-        m = re.match(r"([\d.]+)(k?) tbr", part)
-        if m and not fps:
-            fps = float(m.group(1)) * (1000.0 if m.group(2) else 1.0)
-    fps = _exact_fps(fps)
+    video_codec, pix_fmt, width, height, fps = video
     frames = re.findall(r"^frame=\s*(\d+)", proc.stdout.decode("utf-8", "replace"), re.M)
     if not frames:
         frames = re.findall(r"frame=\s*(\d+)", stderr)
     n_frames = int(frames[-1]) if frames else 0
 
-    am = next((m for m in map(_AUDIO_RE.search, head.splitlines()) if m), None)
-    has_audio = am is not None
-    audio_codec = None
+    audio = ffmpeg.audio_stream(stderr)
+    audio_codec = None if audio is None else audio[0]
     audio_duration = 0.0
-    if has_audio:
-        aparts = _split_top(am.group("rest"))
-        audio_codec = aparts[0].split()[0] if aparts and aparts[0] else "unknown"
-        sr_m = re.search(r"(\d+) Hz", am.group("rest"))
-        sr = int(sr_m.group(1)) if sr_m else 48000
+    if audio is not None:
+        sr = audio[1] or 48000
         try:
             audio_duration = decode_audio(p, sample_rate=sr, channels=1).shape[0] / sr
         except AudioError:
@@ -388,7 +335,7 @@ def probe_video(path: str | os.PathLike) -> VideoInfo:
     return VideoInfo(
         width=width, height=height, fps=fps, n_frames=n_frames,
         duration_s=(n_frames / fps) if fps else 0.0,
-        has_audio=has_audio, audio_duration_s=audio_duration,
+        has_audio=audio is not None, audio_duration_s=audio_duration,
         video_codec=video_codec, pix_fmt=pix_fmt, audio_codec=audio_codec,
     )
 

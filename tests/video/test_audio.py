@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
 
 import mido
@@ -12,15 +13,23 @@ import pytest
 
 from mvrender.animation.events import EVENT_TYPES, DrumEvent
 from mvrender.errors import AudioError, MvrenderError
-from mvrender.video.audio import (
-    AudioInfo, decode_audio, detect_onsets, ffmpeg_exe, probe_audio, synthesize, write_wav,
-)
+from mvrender.video import audio
+from mvrender.video.audio import write_wav
+from mvrender.video.ffmpeg import AudioInfo, decode_audio, ffmpeg_exe, probe_audio
+from mvrender.video.onsets import detect_onsets
+from mvrender.video.synth import VOICES, synthesize
 
 SR = 44100
 
 
-def ev(t, type_, vel=0.9, note=38):
-    return DrumEvent(t, type_, vel, note)
+def ev(t, type_, vel=0.9):
+    return (t, type_, vel)
+
+
+def play(hits, duration_s, sr=SR):
+    """synthesize() of (time, type, velocity) hits."""
+    times, types, vels = zip(*hits) if hits else ((), (), ())
+    return synthesize(times, types, vels, duration_s, sr)
 
 
 def rms(x):
@@ -70,8 +79,7 @@ PATTERN = [
 
 @pytest.fixture(scope="module")
 def pattern_audio():
-    events = [ev(t, ty, v) for t, ty, v in PATTERN]
-    return events, synthesize(events, 7.5, SR)
+    return PATTERN, play(PATTERN, 7.5)
 
 
 # ------------------------------------------------------------------ synthesiser
@@ -89,7 +97,7 @@ def test_synth_shape_dtype_range(pattern_audio):
 @pytest.mark.parametrize("type_", list(EVENT_TYPES) + ["SOMETHINGNEW"])
 def test_every_voice_starts_on_its_exact_sample(type_):
     t = 0.123457  # not a whole number of samples
-    y = synthesize([ev(t, type_, 0.8)], 0.5, SR)
+    y = play([ev(t, type_, 0.8)], 0.5, SR)
     start = round(t * SR)
     nz = np.flatnonzero(np.any(y != 0.0, axis=1))
     assert nz.size and nz[0] == start, (type_, nz[:3], start)
@@ -97,8 +105,8 @@ def test_every_voice_starts_on_its_exact_sample(type_):
 
 
 def test_detect_onsets_finds_every_onset_within_2ms(pattern_audio):
-    events, y = pattern_audio
-    truth = np.unique([round(e.time_s * SR) / SR for e in events])
+    hits, y = pattern_audio
+    truth = np.unique([round(t * SR) / SR for t, _, _ in hits])
     onsets = detect_onsets(y, SR)
     err = np.array([np.min(np.abs(onsets - t)) for t in truth])
     assert np.all(err < 0.002), [(round(t, 3), round(e * 1000, 2)) for t, e in zip(truth, err) if e >= 0.002]
@@ -108,14 +116,15 @@ def test_detect_onsets_finds_every_onset_within_2ms(pattern_audio):
 def test_detect_onsets_edge_cases():
     assert detect_onsets(np.zeros(SR, np.float32), SR).size == 0
     assert detect_onsets(np.zeros((0, 2), np.float32), SR).size == 0
-    y = synthesize([ev(0.0, "SNARE", 1.0)], 0.5, SR)  # a hit on the very first sample
+    y = play([ev(0.0, "SNARE", 1.0)], 0.5, SR)  # a hit on the very first sample
     assert np.allclose(detect_onsets(y, SR), [0.0], atol=0.002)
 
 
-@pytest.mark.parametrize("type_", ["BASS", "SNARE", "HIGHTOM", "FLOORTOM", "HIHATCLOSED", "CRASH", "RIDE", "COWBELL"])
+@pytest.mark.parametrize("type_", ["BASS", "SNARE", "HIGHTOM", "FLOORTOM", "HIHATCLOSED", "CRASH", "RIDE",
+                                   "COWBELL"])
 def test_louder_and_brighter_with_velocity(type_):
     vels = [0.15, 0.35, 0.55, 0.75, 1.0]
-    ys = [synthesize([ev(0.01, type_, v)], 0.6, SR) for v in vels]
+    ys = [play([ev(0.01, type_, v)], 0.6, SR) for v in vels]
     levels = [rms(y) for y in ys]
     assert all(b > a * 1.1 for a, b in zip(levels, levels[1:])), levels
     assert levels[-1] > 4 * levels[0]
@@ -124,15 +133,15 @@ def test_louder_and_brighter_with_velocity(type_):
 
 def test_no_clipping_when_everything_hits_at_once():
     events = [ev(0.05 + 0.2 * k, ty, 1.0) for k in range(10) for ty in EVENT_TYPES]
-    y = synthesize(events, 3.0, SR)
+    y = play(events, 3.0, SR)
     assert np.abs(y).max() <= 0.9
     assert np.abs(y).max() > 0.5  # limited, not silenced
 
 
 def test_open_hihat_is_choked_by_the_next_hat():
-    open_only = synthesize([ev(0.1, "HIHATOPEN", 0.9)], 0.6, SR)
+    open_only = play([ev(0.1, "HIHATOPEN", 0.9)], 0.6, SR)
     for closer in ("HIHATCLOSED", "HIHATPEDAL"):
-        choked = synthesize([ev(0.1, "HIHATOPEN", 0.9), ev(0.2, closer, 0.9)], 0.6, SR)
+        choked = play([ev(0.1, "HIHATOPEN", 0.9), ev(0.2, closer, 0.9)], 0.6, SR)
         a, b = int(0.3 * SR), int(0.55 * SR)
         assert rms(open_only[a:b]) > 0.005
         assert np.abs(choked[a:b]).max() < 1e-6  # both hats silent: the open one was cut
@@ -142,28 +151,28 @@ def test_open_hihat_is_choked_by_the_next_hat():
 
 def test_stereo_pan_follows_the_drummer_view():
     def balance(type_):
-        y = synthesize([ev(0.01, type_, 0.9)], 0.5, SR)
+        y = play([ev(0.01, type_, 0.9)], 0.5, SR)
         return rms(y[:, 0]) - rms(y[:, 1])  # > 0: left
 
     assert balance("HIHATCLOSED") > 0
     assert balance("FLOORTOM") < 0
-    y = synthesize([ev(0.01, "BASS", 0.9)], 0.5, SR)
+    y = play([ev(0.01, "BASS", 0.9)], 0.5, SR)
     assert np.allclose(y[:, 0], y[:, 1])
 
 
 def test_deterministic_and_sample_rate_aware():
     events = [ev(0.1, "SNARE"), ev(0.3, "CRASH"), ev(0.5, "HIHATCLOSED")]
-    assert np.array_equal(synthesize(events, 1.0, SR), synthesize(events, 1.0, SR))
-    y48 = synthesize(events, 1.0, 48000)
+    assert np.array_equal(play(events, 1.0, SR), play(events, 1.0, SR))
+    y48 = play(events, 1.0, 48000)
     assert y48.shape == (48000, 2)
     assert np.flatnonzero(np.any(y48 != 0, axis=1))[0] == round(0.1 * 48000)
 
 
 def test_empty_and_out_of_range():
-    assert synthesize([], 1.0, SR).shape == (SR, 2)
-    assert not synthesize([], 1.0, SR).any()
-    assert synthesize([ev(0.1, "SNARE")], 0.0, SR).shape == (0, 2)
-    y = synthesize([ev(2.0, "SNARE")], 1.0, SR)  # after the end: ignored
+    assert play([], 1.0, SR).shape == (SR, 2)
+    assert not play([], 1.0, SR).any()
+    assert play([ev(0.1, "SNARE")], 0.0, SR).shape == (0, 2)
+    y = play([ev(2.0, "SNARE")], 1.0, SR)  # after the end: ignored
     assert not y.any()
 
 
@@ -173,9 +182,44 @@ def test_2000_events_synthesise_quickly():
     times = np.sort(rng.uniform(0.0, 240.0, 2000))
     events = [ev(float(t), types[i % len(types)], float(rng.uniform(0.1, 1.0))) for i, t in enumerate(times)]
     t0 = time.perf_counter()
-    y = synthesize(events, 241.0, SR)
+    y = play(events, 241.0, SR)
     assert time.perf_counter() - t0 < 15.0  # typically ~1 s
     assert y.shape == (round(241.0 * SR), 2) and np.abs(y).max() <= 1.0
+
+
+def test_every_event_type_has_a_voice():
+    assert set(EVENT_TYPES) <= set(VOICES)
+
+
+def test_takes_a_motions_events_and_drum_events():
+    """The Motion's structured array plays as its arrays; DrumEvents through audio.synthesize, mixed in
+    (time, type, note) order, as the arrays sorted so."""
+    events = [DrumEvent(0.2, "SNARE", 100 / 127, 40), DrumEvent(0.1, "BASS", 0.5, 36),
+              DrumEvent(0.2, "SNARE", 60 / 127, 38)]
+    motion_events = np.zeros(3, dtype=[("time_s", "f8"), ("type", "U16"), ("limb", "U2"), ("velocity", "f4")])
+    motion_events["time_s"] = [e.time_s for e in events]
+    motion_events["type"] = [e.type for e in events]
+    motion_events["velocity"] = [e.velocity01 for e in events]
+    y = synthesize(motion_events["time_s"], motion_events["type"], motion_events["velocity"], 0.5, SR)
+    assert y.shape == (round(0.5 * SR), 2) and np.abs(y).max() > 0.1
+    by_note = sorted(events, key=lambda e: (e.time_s, e.note))
+    expected = play([(e.time_s, e.type, e.velocity01) for e in by_note], 0.5)
+    assert np.array_equal(audio.synthesize(events, 0.5, SR), expected)
+    np.testing.assert_allclose(y, expected, atol=1e-6)  # float32 velocities: the last bits differ
+
+
+def test_synthesize_checks_its_arrays():
+    with pytest.raises(ValueError, match="differ in length: 2, 1, 1"):
+        synthesize([0.1, 0.2], ["SNARE"], [1.0], 1.0, SR)
+    with pytest.raises(ValueError, match="sample_rate"):
+        synthesize([0.1], ["SNARE"], [1.0], 1.0, 0)
+
+
+def test_synth_does_not_import_the_animation():
+    code = ("import sys, mvrender.video.synth, mvrender.video.onsets, mvrender.video.ffmpeg; "
+            "print([m for m in sys.modules if m.startswith('mvrender.animation')])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 # ------------------------------------------------------------------ WAV / probe / decode
@@ -356,7 +400,7 @@ def test_demo_song_main(tmp_path):
 
 
 def test_simultaneous_hat_does_not_choke():
-    alone = synthesize([ev(0.1, "HIHATOPEN", 0.9)], 0.6, SR)
-    both = synthesize([ev(0.1, "HIHATOPEN", 0.9), ev(0.1, "HIHATPEDAL", 0.9)], 0.6, SR)
+    alone = play([ev(0.1, "HIHATOPEN", 0.9)], 0.6, SR)
+    both = play([ev(0.1, "HIHATOPEN", 0.9), ev(0.1, "HIHATPEDAL", 0.9)], 0.6, SR)
     a, b = int(0.3 * SR), int(0.55 * SR)
     assert rms(both[a:b]) == pytest.approx(rms(alone[a:b]), rel=1e-3)

@@ -7,12 +7,13 @@ import os
 import numpy as np
 import pytest
 
-from mvrender.animation.events import DrumEvent
 from mvrender.errors import AudioError, ConfigError
-from mvrender.video.audio import detect_onsets, synthesize, write_wav
+from mvrender.video.audio import write_wav
 from mvrender.video.mux import (
     VideoError, VideoSizeError, VideoWriter, extract_audio, part_path, probe_video, read_video_frames,
 )
+from mvrender.video.onsets import detect_onsets
+from mvrender.video.synth import synthesize
 
 SR = 44100
 W, H, FPS = 64, 36, 24
@@ -32,10 +33,10 @@ def wavs(tmp_path_factory):
     d = tmp_path_factory.mktemp("wav")
     out = {}
     for name, dur in (("one", 1.0), ("half", 0.5), ("two", 2.0)):
-        events = [DrumEvent(0.25, "SNARE", 1.0, 38), DrumEvent(0.75, "HIHATCLOSED", 1.0, 42)]
+        times, types = [0.25, 0.75], ["SNARE", "HIHATCLOSED"]
         if dur > 1.0:
-            events.append(DrumEvent(1.5, "SNARE", 1.0, 38))
-        out[name] = write_wav(d / f"{name}.wav", synthesize(events, dur, SR), SR)
+            times, types = [*times, 1.5], [*types, "SNARE"]
+        out[name] = write_wav(d / f"{name}.wav", synthesize(times, types, [1.0] * len(times), dur, SR), SR)
     return out
 
 
@@ -161,5 +162,10 @@ def test_probe_video_errors(tmp_path):
         probe_video(tmp_path / "none.mp4")
     junk = tmp_path / "junk.mp4"
     junk.write_bytes(b"\x00garbage" * 100)
-    with pytest.raises(VideoError, match=r"junk\.mp4"):
+    with pytest.raises(VideoError, match=r"junk\.mp4: cannot read video: Invalid data found when processing"):
         probe_video(junk)
+
+
+def test_probe_video_of_audio_only(wavs):
+    with pytest.raises(VideoError, match=r"one\.wav: cannot read video: contains no video stream$"):
+        probe_video(wavs["one"])
