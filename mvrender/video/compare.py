@@ -18,6 +18,7 @@ import numpy as np
 from PIL import Image
 
 from mvrender.errors import MvrenderError
+from mvrender.fsio import atomic_path
 
 EPS = 1e-2
 METRICS = ("relmse", "dssim")
@@ -91,7 +92,8 @@ class Comparison:
         return {"relmse": self.relmse, "dssim": self.dssim}[metric]
 
     def __str__(self) -> str:
-        return f"relMSE {self.relmse:.6g} (linear, eps {EPS:g})  SSIM {self.ssim:.6f} (sRGB luma, 11x11 gaussian)"
+        return (f"relMSE {self.relmse:.6g} (linear, eps {EPS:g})  "
+                f"SSIM {self.ssim:.6f} (sRGB luma, 11x11 gaussian)")
 
 
 def compare_images(a: np.ndarray, b: np.ndarray, diff: Path | None = None) -> Comparison:
@@ -99,8 +101,8 @@ def compare_images(a: np.ndarray, b: np.ndarray, diff: Path | None = None) -> Co
     if a.shape != b.shape:
         raise MvrenderError(f"sizes differ: {a.shape[1]}x{a.shape[0]} vs {b.shape[1]}x{b.shape[0]}")
     if diff is not None:
-        Path(diff).parent.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(diff_image(a, b)).save(diff)
+        with atomic_path(diff) as tmp:  # PIL picks the format by the name's suffix, which the temp keeps
+            Image.fromarray(diff_image(a, b)).save(tmp)
     return Comparison(relative_mse(a, b), ssim(a, b))
 
 

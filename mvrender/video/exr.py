@@ -1,19 +1,19 @@
 """Linear EXR frames through the OpenEXR package (half-float ZIP by default).
 
 A sequence for compositing is one file per frame, named by the song's frame number (``000123.exr``,
-:func:`exr_frame_path`), written to a temporary name and renamed (:func:`write_exr_frame`).
+:func:`exr_frame_path`), written atomically (:func:`write_exr_frame`, through fsio.atomic_path).
 Half ZIP costs ~80 ms at 1280×720 (shared/PERF.md).
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
 
 from mvrender.errors import MvrenderError
+from mvrender.fsio import atomic_path
 
 
 def write_exr(path: Path, linear: np.ndarray, half: bool = True) -> None:
@@ -31,13 +31,8 @@ def exr_frame_path(directory: Path, frame_number: int) -> Path:
 def write_exr_frame(directory: Path, frame_number: int, linear: np.ndarray, half: bool = True) -> Path:
     """Write one frame of an EXR sequence atomically; returns its path."""
     path = exr_frame_path(directory, frame_number)
-    tmp = path.with_name(f".{path.name}.part")
-    try:
+    with atomic_path(path) as tmp:
         write_exr(tmp, linear, half)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
