@@ -22,6 +22,7 @@ import queue
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from PIL import Image
 
 import mvrender
 from mvrender.errors import JobError
+from mvrender.fsio import atomic_path, write_text_atomic
 
 MANIFEST = "manifest.json"
 LOCK = ".lock"
@@ -150,17 +152,13 @@ def prepare_work_dir(spec: JobSpec) -> None:
             p.unlink()
         except FileNotFoundError:
             pass
-    manifest = spec.work_dir / MANIFEST
     doc = {"inputs": {"mvrender": mvrender.__version__, **spec.inputs}, "recorded": dict(spec.recorded)}
-    tmp = manifest.with_name(f".{MANIFEST}.part")
-    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True))
-    os.replace(tmp, manifest)
+    write_text_atomic(spec.work_dir / MANIFEST, json.dumps(doc, indent=1, sort_keys=True))
 
 
 def write_frame(path: Path, rgb: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.part")
-    Image.fromarray(rgb).save(tmp, format="PNG", compress_level=1)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        Image.fromarray(rgb).save(tmp, format="PNG", compress_level=1)
 
 
 def read_frame(path: Path, shape: tuple[int, int]) -> np.ndarray | None:
@@ -270,7 +268,8 @@ class Progress:
         elif self.mode == "log":
             now = time.monotonic()
             t_last, n_last = self._last_log
-            if self.done == self.total or now - t_last >= 30.0 or self.done - n_last >= max(1, self.total // 10):
+            step = max(1, self.total // 10)
+            if self.done == self.total or now - t_last >= 30.0 or self.done - n_last >= step:
                 self._last_log = (now, self.done)
                 left = self.total - self.done
                 eta = left / self.rate * 60.0 if self.rate > 0 else float("nan")
@@ -327,51 +326,23 @@ def run_job(spec: JobSpec, job, executor, audio_path: Path | None = None, audio_
                 if not (spec.resume and frame_looks_done(frame_path(spec.work_dir, i), shape, exr))]
         progress = Progress(len(spec.frames), len(spec.frames) - len(todo), spec.quiet)
         store = FrameStore(spec.work_dir, exr)
-        pending = set(todo)
-        buffer: dict[int, np.ndarray] = {}
-        reused = 0
         if todo:
             executor.start(job, max_workers=len(todo))
             executor.submit(todo)
-        window = _reorder_window(executor, shape)
-        nxt = spec.frames.start
         spec.output.parent.mkdir(parents=True, exist_ok=True)
-        while nxt < spec.frames.stop:
-            store.check()
-            if nxt in buffer:
-                rgb = buffer.pop(nxt)
-            elif nxt in pending:
-                executor.set_horizon(nxt + window)
-                i, img = executor.next_result()
-                if i not in pending:  # a duplicate (a frame re-queued after its result came): drop it
-                    continue
-                rgb, linear = img if isinstance(img, tuple) else (img, None)
-                pending.discard(i)
-                store.put(i, rgb, linear)
-                progress.step()
-                if i != nxt:
-                    buffer[i] = rgb
-                    continue
-            else:
-                rgb = read_frame(frame_path(spec.work_dir, nxt), shape)
-                if rgb is None:  # damaged or gone since the start: render it again
-                    executor.start(job, max_workers=1)
-                    pending.add(nxt)
-                    executor.submit([nxt])
-                    continue
-                reused += 1
+        reused = 0
+        for rgb, from_disk in _frames_in_order(spec, job, executor, store, progress, set(todo), shape):
+            reused += from_disk
             if video is None:  # opened at the first frame: an early failure leaves no temporary at all
                 video = VideoWriter(spec.output, cfg.render.width, cfg.render.height, cfg.render.fps,
                                     audio_path=audio_path, crf=crf, preset=preset,
                                     audio_offset_s=audio_offset_s - spec.frames.start / cfg.render.fps)
                 video.__enter__()
             video.write(rgb)
-            nxt += 1
         executor.close()
         store.close()            # every frame is on disk before the video appears
         video.close()            # mux, then rename to the final name
-        rendered = progress.rendered
-        return JobResult(spec.output, len(spec.frames), rendered, reused, list(executor.requeued),
+        return JobResult(spec.output, len(spec.frames), progress.rendered, reused, list(executor.requeued),
                          time.monotonic() - t0)
     except BaseException:
         _quietly(lambda: executor.close(kill=True))
@@ -384,6 +355,44 @@ def run_job(spec: JobSpec, job, executor, audio_path: Path | None = None, audio_
         if progress is not None:
             progress.close()
         lock.release()
+
+
+def _frames_in_order(spec: JobSpec, job, executor, store: FrameStore, progress: Progress, pending: set[int],
+                     shape: tuple[int, int]) -> Iterator[tuple[np.ndarray, bool]]:
+    """Every frame of ``spec.frames`` in order, as (rgb, read from the work dir): frames in ``pending`` as the
+    executor returns them (in completion order: those ahead of the encoder wait in a reorder buffer, and are
+    handed to the store), the others read back from their PNG (one that is damaged or gone is rendered
+    again)."""
+    buffer: dict[int, np.ndarray] = {}
+    window = _reorder_window(executor, shape)
+    nxt = spec.frames.start
+    while nxt < spec.frames.stop:
+        store.check()
+        from_disk = False
+        if nxt in buffer:
+            rgb = buffer.pop(nxt)
+        elif nxt in pending:
+            executor.set_horizon(nxt + window)
+            i, img = executor.next_result()
+            if i not in pending:  # a duplicate (a frame re-queued after its result came): drop it
+                continue
+            rgb, linear = img if isinstance(img, tuple) else (img, None)
+            pending.discard(i)
+            store.put(i, rgb, linear)
+            progress.step()
+            if i != nxt:
+                buffer[i] = rgb
+                continue
+        else:
+            rgb = read_frame(frame_path(spec.work_dir, nxt), shape)
+            if rgb is None:  # damaged or gone since the start: render it again
+                executor.start(job, max_workers=1)
+                pending.add(nxt)
+                executor.submit([nxt])
+                continue
+            from_disk = True
+        yield rgb, from_disk
+        nxt += 1
 
 
 def _reorder_window(executor, shape: tuple[int, int]) -> int:

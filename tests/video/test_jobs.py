@@ -210,6 +210,21 @@ def test_temporaries_of_a_killed_run_are_removed(tmp_path):
     assert not temporaries(tmp_path)
 
 
+def test_the_atomic_writers_temporaries_are_swept(tmp_path):
+    """Frames, EXRs and the manifest are written through fsio.atomic_path: what a kill leaves of one has a
+    name the next run removes."""
+    from mvrender.fsio import temp_path_for
+
+    spec = spec_for(tmp_path)
+    prepare_work_dir(spec)
+    for name in ("000003.png", "000003.exr", "manifest.json"):
+        temp_path_for(spec.work_dir / name).write_bytes(b"half")
+    write_frame(frame_path(spec.work_dir, 4), fake_image(4))
+    prepare_work_dir(spec)
+    assert not temporaries(tmp_path)
+    assert sorted(p.name for p in spec.work_dir.iterdir()) == ["000004.png", "manifest.json"]
+
+
 def test_one_render_per_work_dir(tmp_path):
     spec = spec_for(tmp_path)
     with WorkDirLock(spec.work_dir):
