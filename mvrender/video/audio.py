@@ -1,10 +1,11 @@
-"""The audio track: 16-bit PCM WAV writing, and the names the video stage's audio has always been imported by.
+"""The audio track: 16-bit PCM WAV writing; the video stage's other audio names, re-exported.
 
 write_wav(path, samples, sample_rate)            16-bit PCM, written atomically
-synthesize(events, duration_s, sample_rate)      DrumEvents → synth.synthesize
+synthesize(events, duration_s, sample_rate)      DrumEvent-like objects → synth.synthesize
 
 The synthesiser is mvrender.video.synth, probing and decoding mvrender.video.ffmpeg, the onset detector
-mvrender.video.onsets; their public names are re-exported here.
+mvrender.video.onsets; AudioInfo, probe_audio, decode_audio, ffmpeg_exe, detect_onsets and
+VELOCITY_LEVELS are importable from here as before.
 """
 
 from __future__ import annotations

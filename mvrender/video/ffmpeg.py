@@ -169,16 +169,16 @@ class AudioInfo:
     n_samples: int = 0
 
 
-def _check_input_file(path: str | os.PathLike, what: str = "audio file") -> str:
+def _check_audio_file(path: str | os.PathLike) -> str:
     p = os.fspath(path)
     if not os.path.exists(p):
-        raise AudioError(f"{what} not found", path=p)
+        raise AudioError("audio file not found", path=p)
     if os.path.isdir(p):
-        raise AudioError(f"is a directory, not an {what}", path=p)
+        raise AudioError("is a directory, not an audio file", path=p)
     if not os.path.isfile(p):
-        raise AudioError(f"is not a regular file ({what} expected)", path=p)
+        raise AudioError("is not a regular file (audio file expected)", path=p)
     if os.path.getsize(p) == 0:
-        raise AudioError(f"is empty (0 bytes), not an {what}", path=p)
+        raise AudioError("is empty (0 bytes), not an audio file", path=p)
     return p
 
 
@@ -209,7 +209,7 @@ def probe_audio(path: str | os.PathLike) -> AudioInfo:
     """Probe an audio file with ffmpeg: duration (exact: decodes and counts samples),
     sample rate, channel count, codec. Raises AudioError (one line, naming the file)
     if it is missing, a directory, or ffmpeg cannot decode any audio from it."""
-    p = _check_input_file(path)
+    p = _check_audio_file(path)
     cmd = [
         ffmpeg_exe(), "-hide_banner", "-nostdin", "-nostats", "-i", p,
         "-map", "0:a:0", "-vn", "-sn", "-dn", "-ac", "1", "-c:a", "pcm_s16le", "-f", "s16le", "pipe:1",
@@ -237,7 +237,7 @@ def decode_audio(path: str | os.PathLike, sample_rate: int = 44100, channels: in
 
     Returns shape (N,) for channels == 1, else (N, channels). AudioError on failure.
     """
-    p = _check_input_file(path)
+    p = _check_audio_file(path)
     if int(sample_rate) <= 0 or int(channels) <= 0:
         raise ValueError("sample_rate and channels must be positive")
     cmd = [

@@ -249,9 +249,7 @@ class VideoWriter:
             if gen is not None:
                 try:
                     gen.throw(_Abort())  # imageio kills ffmpeg on a BaseException
-                except (_Abort, StopIteration):
-                    pass
-                except Exception:
+                except (_Abort, Exception):
                     pass
             if self._proc is not None:
                 if self._proc.poll() is None:
