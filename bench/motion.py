@@ -19,7 +19,7 @@ from mvrender.animation.hands import assign_limbs
 from mvrender.animation.kit import load_kit
 from mvrender.animation.midi import read_midi
 from mvrender.animation.perform import animate, frame_times, read_performance
-from mvrender.animation.poses import pose_library
+from mvrender.animation.pose_files import pose_library
 
 CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
 

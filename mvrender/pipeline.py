@@ -23,7 +23,8 @@ from mvrender.animation.grid import SongGrid
 from mvrender.animation.kit import Kit, load_kit
 from mvrender.animation.motion import Motion
 from mvrender.animation.perform import MotionSource, Reading, frame_times, read_performance
-from mvrender.animation.poses import PoseLibrary, library_path, pose_library
+from mvrender.animation.pose_files import library_file, pose_library
+from mvrender.animation.poses import PoseLibrary
 from mvrender.animation.profile import Profile, load_profile
 from mvrender.config import Config, load_config
 from mvrender.errors import JobError, MvrenderError
@@ -267,14 +268,14 @@ def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Pat
     from mvrender.video.jobs import JobSpec, array_hash, file_hash, text_hash
 
     stage_file = Path(cfg.stage) if Path(cfg.stage).suffix == ".toml" else data_dir("scenes") / f"{cfg.stage}.toml"
-    poses_file = library_path(song.kit, song.profile.name)
+    poses_file = library_file(song.kit, song.profile)   # the file the library was loaded from or saved to
     audio = req.audio
     return JobSpec(
         name=Path(req.midi).stem, output=output, work_dir=work_dir, frames=frames, force=req.force,
         quiet=req.quiet, resume=req.resume,
         inputs={"midi": file_hash(Path(req.midi)), "kit": file_hash(song.kit.path), "hands": song.hands,
                 "profile": file_hash(song.profile.path) if song.profile.path else "-",
-                "poses": file_hash(poses_file) if poses_file.exists() else "-",
+                "poses": file_hash(poses_file) if poses_file is not None else "-",
                 "config": text_hash(cfg.model_dump_json(exclude={"output", "name", "description"})),
                 "stage": file_hash(stage_file) if stage_file.exists() else "-",
                 # what is played (the note map and the limb assignment included); not the song's length
@@ -341,10 +342,11 @@ def shot_list(song: Song, cfg: Config) -> list:
     return plan_shots(events_array(song.reading.performance), song.grid, song.kit, cfg.camera)
 
 
-def solve_poses(req: Request) -> tuple[Path, PoseLibrary]:
+def solve_poses(req: Request) -> tuple[Path | None, PoseLibrary]:
     """Solve the drummer's pose library on the kit again (hand edits kept) and store it."""
     kit, profile = kit_and_profile(req)
-    return library_path(kit, profile.name), pose_library(kit, profile, resolve=True)
+    lib = pose_library(kit, profile, resolve=True)
+    return library_file(kit, profile), lib
 
 
 def demo_request(*, config: str = "preview", overrides=(), output: Path = Path("out/demo.mp4"),

@@ -11,7 +11,8 @@ from mvrender.animation.hands import Assignment, assign_limbs
 from mvrender.animation.kit import Kit
 from mvrender.animation.midi import MidiRead, read_midi
 from mvrender.animation.motion import Motion, Performance, compute_motion
-from mvrender.animation.poses import PoseLibrary, pose_library
+from mvrender.animation.pose_files import pose_library
+from mvrender.animation.poses import PoseLibrary
 
 
 @dataclass(frozen=True)

@@ -9,23 +9,17 @@ moved (a swinging cymbal, a half-open hi-hat) is reached by a first-order correc
 
 from __future__ import annotations
 
-import hashlib
 import math
-import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
-import tomli_w
 from scipy.optimize import least_squares
 
 from mvrender.animation.kinematics import euler_matrices, forward_kinematics, rotations, transform_points
 from mvrender.animation.kit import FOOTBOARD_DOWN_DEG, FOOTBOARD_UP_DEG, Kit, rotation_x
 from mvrender.animation.obstacles import NEAR_MARGIN, SHELL_LIPSCHITZ, Obstacles, Scratch, kit_obstacles
-from mvrender.resources import data_dir
 from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skeleton, build_skeleton
-from mvrender.errors import KitError
 
 STROKE_HEIGHT = 0.30        # metres the stick tip rises from DOWN to UP (profile default)
 UP_EXTRA_ANGLE = 38.0       # degrees the stick turns upwards from DOWN to UP
@@ -590,146 +584,23 @@ def look_at_angles(sk: Skeleton, base: np.ndarray, world: np.ndarray, point: np.
     return np.clip(out, lo, hi)
 
 
-# ---- the pose library on disk: poses/<profile>.<kit>.toml (readable, degrees per joint) -----------------
-#
-# Each pose entry holds its joint angles and ``solved``, a short hash of the angles the solver wrote. An
-# entry whose angles no longer match that hash was edited by hand: it is used as it is and kept when the
-# library is solved again.
-
-SOLVER_VERSION = "4"
-
-
-def library_key(kit: Kit, proportions: Proportions, stroke_height: float, grips: dict[str, str]) -> str:
-    """Hash of everything a solve depends on: kit geometry and events, body, grips, stroke height, solver."""
-    h = hashlib.sha256()
-    h.update(kit.spec.model_dump_json(include={"pieces", "events", "pedals", "throne"}).encode())
-    h.update(repr((proportions, stroke_height, sorted(grips.items()), SOLVER_VERSION)).encode())
-    return h.hexdigest()[:16]
-
-
-def _angles_hash(angles: list[list[float]]) -> str:
-    return hashlib.sha256(repr([[round(x, 5) for x in row] for row in angles]).encode()).hexdigest()[:10]
-
-
-def library_path(kit: Kit, profile: str, directory: Path | None = None) -> Path:
-    return (directory or data_dir("poses")) / f"{profile}.{kit.name}.toml"
-
-
-def save_library(lib: PoseLibrary, kit: Kit, path: Path, key: str, profile: str = "default") -> None:
-    doc: dict = {"kit": kit.name, "profile": profile, "key": key,
-                 "note": ("solved by `mvrender poses solve`; angles in degrees (rx, rz, ry) per joint. "
-                          "Edit any entry's angles by hand: the edit is used and kept when re-solving.")}
-    for name, table in (("down", lib.down), ("up", lib.up)):
-        doc[name] = {}
-        for (limb, t), pose in sorted(table.items()):
-            rows = [[round(float(x), 5) for x in pose.angles[k]] for k in range(len(pose.angles))]
-            entry = {j: rows[k] for k, j in enumerate(chain_of(limb))}
-            entry["error_mm"] = round(pose.error * 1000.0, 4)
-            entry["solved"] = "edited" if pose.edited else _angles_hash(rows)
-            doc[name][f"{limb}.{t}"] = entry
-    doc["head"] = {t: {"neck": [round(float(x), 4) for x in a[0]], "head": [round(float(x), 4) for x in a[1]]}
-                   for t, a in sorted(lib.head.items())}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.part")
-    tmp.write_text(_dump(doc))
-    tmp.replace(path)
-
-
-def _dump(doc: dict) -> str:
-    """TOML with one line per joint, so a pose is easy to read and edit by hand."""
-    lines = []
-    for k, v in doc.items():
-        if not isinstance(v, dict):
-            lines.append(f"{k} = {tomli_w.dumps({'v': v})[4:].strip()}")
-    for section, table in doc.items():
-        if not isinstance(table, dict):
-            continue
-        for key, entry in table.items():
-            lines.append(f'\n[{section}."{key}"]')
-            for name, value in entry.items():
-                if isinstance(value, list):
-                    value = "[" + ", ".join(f"{x:.5f}".rstrip("0").rstrip(".") if x else "0.0" for x in value) + "]"
-                else:
-                    value = tomli_w.dumps({"v": value})[4:].strip()
-                lines.append(f'"{name}" = {value}' if "." in name else f"{name} = {value}")
-    return "\n".join(lines) + "\n"
-
-
-def read_library_file(path: Path) -> tuple[dict | None, dict[tuple[str, str, str], np.ndarray]]:
-    """(the document or None, hand-edited poses in it)."""
-    if not path.exists():
-        return None, {}
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
-        raise KitError(f"cannot read the pose library: {exc}", path=path) from None
-    edited = {}
-    for name in ("down", "up"):
-        for k, entry in doc.get(name, {}).items():
-            limb, _, t = k.partition(".")
-            if limb not in ("L", "R", "LF", "RF"):
-                raise KitError(f"unknown limb {limb!r} (L, R, LF, RF)", path=path, field=f"{name}.{k}")
-            try:
-                rows = [[float(x) for x in entry[j]] for j in chain_of(limb)]
-            except (KeyError, TypeError, ValueError) as exc:
-                raise KitError(f"expected [rx, rz, ry] degrees for every joint of {limb} ({exc})",
-                               path=path, field=f"{name}.{k}") from None
-            if any(len(r) != 3 for r in rows):
-                raise KitError("expected three angles [rx, rz, ry] per joint", path=path, field=f"{name}.{k}")
-            if entry.get("solved") == "edited" or entry.get("solved") != _angles_hash(rows):
-                edited[(name, limb, t)] = np.array(rows)
-    return doc, edited
-
-
-def load_library(kit: Kit, path: Path, key: str, proportions: Proportions | None,
-                 grips: dict[str, str] | None = None) -> PoseLibrary | None:
-    """The stored library if it was solved for exactly these inputs, else None."""
-    doc, _ = read_library_file(path)
-    if doc is None or doc.get("key") != key:
+def assemble_library(kit: Kit, proportions: Proportions | None, grips: dict[str, str] | None,
+                     down: dict[tuple[str, str], Pose], up: dict[tuple[str, str], Pose],
+                     head: dict[str, np.ndarray]) -> PoseLibrary | None:
+    """A library from stored poses (a pose file): the DOWN poses' effector Jacobians are computed again
+    and the idle poses set. None when the poses are not exactly the kit's (limb, event type) pairs."""
+    if set(down) != {(limb, t) for t, ev in kit.events.items() for limb in ev.limbs
+                     if limb in ("L", "R") or _pedal_of(kit, t, limb) is not None}:
         return None
     sk = skeleton_for(kit, proportions, grips)
     base = base_angles(sk)
     lib = PoseLibrary(skeleton=sk, base=base)
     solver = Solver(sk, base)
-    try:
-        for name, table in (("down", lib.down), ("up", lib.up)):
-            for k, entry in doc[name].items():
-                limb, t = k.split(".", 1)
-                chain = chain_of(limb)
-                angles = np.array([entry[j] for j in chain], dtype=np.float64)
-                pose = Pose(angles=angles, error=entry["error_mm"] / 1000.0, edited=entry.get("solved") == "edited")
-                if name == "down":
-                    idx = [sk.index(j) for j in chain]
-                    pose.jac_pinv = solver._jac_pinv(limb, _with(base, idx, angles), idx)
-                table[(limb, t)] = pose
-        for t, entry in doc["head"].items():
-            lib.head[t] = np.array([entry["neck"], entry["head"]], dtype=np.float64)
-    except (KeyError, ValueError, TypeError):
-        return None
-    if set(lib.down) != {(limb, t) for t, ev in kit.events.items() for limb in ev.limbs
-                         if limb in ("L", "R") or _pedal_of(kit, t, limb) is not None}:
-        return None
+    for (limb, t), pose in down.items():
+        idx = [sk.index(j) for j in chain_of(limb)]
+        pose.jac_pinv = solver._jac_pinv(limb, _with(base, idx, pose.angles), idx)
+        lib.down[(limb, t)] = pose
+    lib.up.update(up)
+    lib.head.update(head)
     _set_idle(lib)
-    return lib
-
-
-def pose_library(kit: Kit, profile=None, directory: Path | None = None, *, resolve: bool = False) -> PoseLibrary:
-    """The pose library for (kit, profile): loaded from its file, or solved (keeping hand edits) and saved.
-
-    profile: a Profile (see profile.py), or None for the default body, matched grip, default stroke height.
-    """
-    name = profile.name if profile is not None else "default"
-    proportions = profile.proportions if profile is not None else Proportions()
-    grips = profile.grips if profile is not None else {"L": "matched", "R": "matched"}
-    height = profile.spec.stroke_height if profile is not None else STROKE_HEIGHT
-    key = library_key(kit, proportions, height, grips)
-    path = library_path(kit, name, directory)
-    lib = None if resolve else load_library(kit, path, key, proportions, grips)
-    if lib is None:
-        _, edited = read_library_file(path)
-        lib = solve_library(kit, proportions, height, grips, keep=edited)
-        try:
-            save_library(lib, kit, path, key, name)
-        except OSError:
-            pass  # a read-only checkout still renders; it just solves again next time
     return lib

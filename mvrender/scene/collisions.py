@@ -109,7 +109,7 @@ class PoseChecker:
 @lru_cache(maxsize=8)
 def _cached_checker(kit_name: str):  # pragma: no cover - convenience for interactive use
     from mvrender.animation.kit import load_kit
-    from mvrender.animation.poses import pose_library
+    from mvrender.animation.pose_files import pose_library
 
     kit = load_kit(kit_name)
     return PoseChecker(kit, pose_library(kit))

@@ -14,7 +14,8 @@ from mvrender.animation.kinematics import forward_kinematics
 from mvrender.animation.kit import cymbal_top, load_kit
 from mvrender.animation.perform import animate, frame_times, read_performance
 from mvrender.animation.obstacles import SHELL_LIPSCHITZ, kit_obstacles
-from mvrender.animation.poses import HAND_JOINTS, SPAN_AT, SPAN_FROM, SPAN_TO, Solver, pose_library
+from mvrender.animation.pose_files import pose_library
+from mvrender.animation.poses import HAND_JOINTS, SPAN_AT, SPAN_FROM, SPAN_TO, Solver
 from mvrender.animation.profile import load_profile
 from mvrender.animation.strokes import DOWN_SEG, HOLD_SEG, UP_SEG
 

@@ -10,7 +10,8 @@ import pytest
 from mvrender.animation.kinematics import forward_kinematics, transform_points
 from mvrender.animation.kit import load_kit
 from mvrender.animation.perform import animate, read_performance
-from mvrender.animation.poses import chain_of, library_path, pose_library, read_library_file
+from mvrender.animation.pose_files import library_path, pose_library, read_library_file
+from mvrender.animation.poses import chain_of
 from mvrender.animation.profile import load_profile
 from mvrender.errors import KitError
 

@@ -7,7 +7,7 @@ import pytest
 
 from mvrender.animation.kit import load_kit
 from mvrender.animation.perform import animate, frame_times, read_performance
-from mvrender.animation.poses import pose_library
+from mvrender.animation.pose_files import pose_library
 from mvrender.errors import MvrenderError
 
 CORPUS = Path(__file__).resolve().parents[2].parent / "shared" / "corpus"
