@@ -142,6 +142,7 @@ DP_CHUNK_FLOATS = 15 * 1024    # ... and fewer, so that no chunk array holds mor
 
 HAND_NAMES = ("L", "R")        # limb index 0 = left, 1 = right
 FOOT_NAMES = ("LF", "RF")
+LIMB_SIGN = (-1.0, 1.0)        # limb index → its side s in the pair terms (left -1, right +1)
 
 
 @dataclass(frozen=True)
@@ -402,14 +403,32 @@ def _feet_greedy(groups) -> list[int]:
 
 
 # ---- optimal: cost tables -----------------------------------------------------------------------
-@dataclass
+@dataclass(frozen=True)
 class _Tables:
-    index: dict[str, int]       # event type → 0..K-1; K = "not played yet"
-    D: np.ndarray               # (K+1, K+1) travel distance, metres
-    REQ: np.ndarray             # (K+1, K+1) least time a limb needs from a to b, s
-    PF: np.ndarray              # (K+1, 2) preferred-limb cost (inf: limb not allowed)
-    CR: np.ndarray              # (K+1, K+1) crossing cost [left limb's type, right limb's type]
-    PM: list                    # K × K pair(a, b)
+    """The kit's cost tables over its K event types (0 … K-1) and "not played yet" (K), for hands or feet.
+
+    index    : event type → 0 … K-1
+    dist     : (K+1, K+1) float64 metres, how far a limb travels from type a (row) to type b (column);
+               0 to and from "not played yet"
+    min_time : (K+1, K+1) float64 s, REQ(a, b) = max(minTimeGap(b), dist / V_MAX): the least time the
+               limb needs from a to b (0 to and from "not played yet")
+    pref     : (K+1, 2) float64, preferred-limb cost of b on limb 0 (left) / 1 (right): 0, W_PREF, or inf
+               where the kit does not let that limb play b
+    cross    : (K+1, K+1) float64, crossing cost [left limb's last type, right limb's last type]
+    pair     : K × K nested list, pair(a, b) in [-1, 1] (all 0 for the feet)
+    """
+
+    index: dict[str, int]
+    dist: np.ndarray
+    min_time: np.ndarray
+    pref: np.ndarray
+    cross: np.ndarray
+    pair: list
+
+    # the names bench/hands.py reads
+    D = property(lambda self: self.dist)
+    REQ = property(lambda self: self.min_time)
+    CR = property(lambda self: self.cross)
 
 
 def hit_point(kit: Kit, event_type: str) -> np.ndarray:
@@ -422,46 +441,126 @@ def hit_point(kit: Kit, event_type: str) -> np.ndarray:
 
 
 def _base_tables(kit: Kit, hands: bool):
+    """(types, K, preferred-limb costs (K+1, 2), minTimeGap per type (K+1,) s) of the hand or foot types."""
     types = list(kit.event_types)
     K = len(types)
-    PF = np.full((K + 1, 2), np.inf)
-    PF[K] = 0.0
+    pref = np.full((K + 1, 2), np.inf)
+    pref[K] = 0.0
     mtg = np.zeros(K + 1)
     for k, t in enumerate(types):
-        is_hand, allowed, pref = _limb_options(kit, t)
+        is_hand, allowed, preferred = _limb_options(kit, t)
         mtg[k] = kit.events[t].min_time_gap
         if is_hand == hands:
             for x in allowed:
-                PF[k, x] = 0.0 if x == pref else W_PREF
-    return types, K, PF, mtg
+                pref[k, x] = 0.0 if x == preferred else W_PREF
+    return types, K, pref, mtg
 
 
 def _hand_tables(kit: Kit) -> _Tables:
-    types, K, PF, mtg = _base_tables(kit, True)
-    P = np.zeros((K + 1, 3))
+    types, K, pref, mtg = _base_tables(kit, True)
+    at = np.zeros((K + 1, 3))
     for k, t in enumerate(types):
-        P[k] = hit_point(kit, t)
-    D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=-1)
-    D[K, :] = D[:, K] = 0.0
-    REQ = np.maximum(mtg[None, :], D / V_MAX)
-    REQ[K, :] = REQ[:, K] = 0.0
-    x = P[:, 0]
-    CR = W_CROSS * np.maximum(0.0, x[:, None] - x[None, :] - CROSS_MARGIN)
-    CR[K, :] = CR[:, K] = 0.0
-    PM = [[kit.pair(a, b) for b in types] for a in types]
-    return _Tables({t: k for k, t in enumerate(types)}, D, REQ, PF, CR, PM)
+        at[k] = hit_point(kit, t)
+    dist = np.linalg.norm(at[:, None, :] - at[None, :, :], axis=-1)
+    dist[K, :] = dist[:, K] = 0.0
+    min_time = np.maximum(mtg[None, :], dist / V_MAX)
+    min_time[K, :] = min_time[:, K] = 0.0
+    x = at[:, 0]
+    cross = W_CROSS * np.maximum(0.0, x[:, None] - x[None, :] - CROSS_MARGIN)
+    cross[K, :] = cross[:, K] = 0.0
+    pair = [[kit.pair(a, b) for b in types] for a in types]
+    return _Tables({t: k for k, t in enumerate(types)}, dist, min_time, pref, cross, pair)
 
 
 def _foot_tables(kit: Kit) -> _Tables:
-    types, K, PF, mtg = _base_tables(kit, False)
-    D = np.full((K + 1, K + 1), FOOT_SWITCH_DIST)
-    np.fill_diagonal(D, 0.0)
-    D[K, :] = D[:, K] = 0.0
-    REQ = np.maximum(mtg[None, :], D / V_FOOT_MAX)
-    REQ[K, :] = REQ[:, K] = 0.0
-    CR = np.zeros((K + 1, K + 1))
-    PM = [[0.0] * K for _ in range(K)]
-    return _Tables({t: k for k, t in enumerate(types)}, D, REQ, PF, CR, PM)
+    types, K, pref, mtg = _base_tables(kit, False)
+    dist = np.full((K + 1, K + 1), FOOT_SWITCH_DIST)
+    np.fill_diagonal(dist, 0.0)
+    dist[K, :] = dist[:, K] = 0.0
+    min_time = np.maximum(mtg[None, :], dist / V_FOOT_MAX)
+    min_time[K, :] = min_time[:, K] = 0.0
+    cross = np.zeros((K + 1, K + 1))
+    pair = [[0.0] * K for _ in range(K)]
+    return _Tables({t: k for k, t in enumerate(types)}, dist, min_time, pref, cross, pair)
+
+
+@dataclass(frozen=True)
+class _StepCosts:
+    """The tables as the search's steps read them (K1 = K + 1 rows, one per type and "not played yet").
+
+    tb          : the tables themselves
+    move_to     : (K1, K1) float64, row b: W_MOVE · dist from every type to b
+    min_time_to : (K1, K1) float64 s, row b: min_time from every type to b
+    cross_t     : (K1, K1) float64, cross transposed ([right limb's type, left limb's type])
+    mismatch    : (K, K, 2, 2) float64, the mismatch of pair(a, b) played by limbs (la, lb): [a, b, la, lb]
+    mismatch_l  : the same as nested lists (read one number at a time)
+    rho, w_pair : ρ of the kit, and W_PAIR (0: no pair terms, the feet)
+    """
+
+    tb: _Tables
+    move_to: np.ndarray
+    min_time_to: np.ndarray
+    cross_t: np.ndarray
+    mismatch: np.ndarray
+    mismatch_l: list
+    rho: float
+    w_pair: float
+
+    @classmethod
+    def of(cls, tb: _Tables, rho: float, w_pair: float) -> "_StepCosts":
+        K = tb.dist.shape[0] - 1
+        p = np.array(tb.pair, dtype=np.float64).reshape(K, K)[:, :, None, None]
+        s = np.array(LIMB_SIGN)
+        mismatch = (np.abs(s[:, None] - p) + np.abs(s[None, :] + p)) * 0.25 - (1.0 - np.abs(p)) * 0.5
+        return cls(tb, (W_MOVE * tb.dist).T.copy(), tb.min_time.T.copy(), tb.cross.T.copy(), mismatch,
+                   mismatch.tolist(), rho, w_pair)
+
+
+@dataclass(frozen=True)
+class _Song:
+    """The groups (of ≤ 2 simultaneous notes) as the search walks them: n notes in G groups.
+
+    sizes     : G ints, 1 or 2 notes per group
+    starts    : (G,) int64, each group's first note
+    types     : (n,) int64, each note's type index; ``type_list``: the same as ints
+    times     : (G,) float64 s, each group's time (its first note's); ``time_list``: the same as floats
+    lag       : M, how far back the other limb's last note is remembered: lag states 1 … M
+    horizon   : H s, the longest time a move may need (the largest min_time): a note further back than
+                that costs no time penalty any more, so only its type matters
+    lag_types : (M + n,) int64, the notes' types after M "not played yet" entries (lag windows slice it)
+    lag_times : (M + n,) float64 s, their times (group times; -inf for the M entries in front)
+    none      : K, the type index "not played yet"
+    """
+
+    sizes: list[int]
+    starts: np.ndarray
+    types: np.ndarray
+    type_list: list[int]
+    times: np.ndarray
+    time_list: list[float]
+    lag: int
+    horizon: float
+    lag_types: np.ndarray
+    lag_times: np.ndarray
+    none: int
+
+    @classmethod
+    def of(cls, groups, tb: _Tables) -> "_Song":
+        none = tb.dist.shape[0] - 1
+        evs, _ = _flat(groups)
+        n = len(evs)
+        sizes = [len(g) for g in groups]
+        types = np.array([tb.index[ev.type] for ev in evs], dtype=np.int64)
+        time_list = [g[0].time for g in groups]
+        times = np.array(time_list)
+        note_times = np.repeat(times, sizes)
+        # M: the most notes within the longest move time H (the exactness of the lag window)
+        horizon = float(tb.min_time.max())
+        first = np.searchsorted(note_times, note_times - horizon, side="right")
+        M = int(min(MAX_LAG, max(2, int((np.arange(n) - first + 1).max()) + 1)))
+        return cls(sizes, np.cumsum([0] + sizes[:-1]), types, types.tolist(), times, time_list, M, horizon,
+                   np.concatenate([np.full(M, none, dtype=np.int64), types]),
+                   np.concatenate([np.full(M, -np.inf), note_times]), none)
 
 
 # ---- optimal: the dynamic programme -------------------------------------------------------------
@@ -470,173 +569,191 @@ def _mismatch(p: float, s1: float, s2: float) -> float:
     return (abs(s1 - p) + abs(s2 + p)) * 0.25 - (1.0 - abs(p)) * 0.5
 
 
+class _Search:
+    """The dynamic programme's state after the groups so far, for every state (limb that played the last
+    note, where the other limb is) — P = M + K + 1 positions of the other limb: the note ``lag`` 1 … M
+    back (index lag - 1), or, further back, only its type k (index M + k; k = K: not played yet).
+
+    cost       : (2, P) float64, the least total cost of each state
+    other_time : (2, P) float64 s, when the other limb played the note of each state (the lag states' are
+                 filled at each two-note group; a type state's is the latest time a note entered it from
+                 the lag window, -inf before)
+    types_time : the latest time any type state holds: H after it no type state has a time penalty left
+    pred       : per group, per limb that played its last note: the flat state (limb · P + index) of the
+                 previous group its best path comes from, for the lag-1 state (other lags shift by one)
+    merged     : (group, limb) → the type whose type state took the note leaving the lag window there
+    spare, moved : (2, P) work arrays of the one-note step (``spare`` and ``cost`` swap after each)
+    """
+
+    def __init__(self, song: _Song, costs: _StepCosts):
+        P = song.lag + costs.move_to.shape[0]
+        self.cost = np.full((2, P), np.inf)
+        self.spare, self.moved = np.empty_like(self.cost), np.empty_like(self.cost)
+        self.other_time = np.full((2, P), -np.inf)
+        self.types_time = -np.inf
+        self.pred = [(0, 0)] * len(song.sizes)
+        self.merged: dict[tuple[int, int], int] = {}
+
+
 def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int], float]:
     """Exact minimum-cost limb assignment of groups of ≤ 2 simultaneous events (see module doc).
 
-    The costs of all states, C (2, P), are carried from group to group. A one-note group (the usual
-    case) is a handful of whole-array operations on C: every term that does not depend on the state
-    (travel, pair, preferred-hand and crossing costs) comes precomputed, per chunk of groups, from
-    :func:`_single_terms`, already broadcast to C's shape. A two-note group is worked out directly.
+    The costs of all states (:class:`_Search`) are carried from group to group. A one-note group (the
+    usual case) is a handful of whole-array operations on them: every term that does not depend on the
+    state (travel, pair, preferred-hand and crossing costs) comes precomputed, per chunk of groups, from
+    :func:`_single_terms`, already broadcast to the states' shape. A two-note group is worked out directly.
+    Returns the limb of every note (in group order) and the total cost.
     """
-    D, REQ, PF, CR, PM = tb.D, tb.REQ, tb.PF, tb.CR, tb.PM
-    K1 = D.shape[0]
-    NONE = K1 - 1
-    evs, _ = _flat(groups)
-    n, G = len(evs), len(groups)
-    sizes = [len(g) for g in groups]
-    ty = np.array([tb.index[ev.type] for ev in evs], dtype=np.int64)
-    gtl = [g[0].time for g in groups]
-    gt = np.array(gtl)
-    t = np.repeat(gt, sizes)                        # every event at its group's time
-    starts = np.cumsum([0] + sizes[:-1])
-
-    # M: most events within the longest move time H (exactness of the lag window)
-    H = float(REQ.max())
-    first = np.searchsorted(t, t - H, side="right")
-    M = int(min(MAX_LAG, max(2, int((np.arange(n) - first + 1).max()) + 1)))
-    P = M + K1
-    tyP = np.concatenate([np.full(M, NONE, dtype=np.int64), ty])
-    tP = np.concatenate([np.full(M, -np.inf), t])
-
-    inf = np.inf
-    C = np.full((2, P), inf)
-    C_next, C_other = np.empty_like(C), np.empty_like(C)   # work arrays of the one-note step
-    OT = np.empty(P, dtype=np.int64)
-    OT[M:] = np.arange(K1)
-    OTIME = np.full((2, P), -inf)
-    pred = [(0, 0)] * G     # per group and hand that played its last note: the state it came from
-    merged: dict[tuple[int, int], int] = {}  # (group, hand) → the type whose state took lag M there
-    tyl = ty.tolist()
-    sgn = (-1.0, 1.0)
-    use_pair = w_pair > 0.0
+    song, costs = _Song.of(groups, tb), _StepCosts.of(tb, rho, w_pair)
+    search = _Search(song, costs)
+    P = search.cost.shape[1]
     chunk = max(16, min(DP_CHUNK, DP_CHUNK_FLOATS // (2 * P)))   # groups per (groups, 2, P) array
     chunk_start = chunk_end = 0
-
-    K = K1 - 1   # mismatch of the pair (a, b) played by hands (la, lb): MM[a, b, la, lb]
-    PMa = np.array(PM, dtype=np.float64).reshape(K, K)[:, :, None, None]
-    s = np.array(sgn)
-    MMa = (np.abs(s[:, None] - PMa) + np.abs(s[None, :] + PMa)) * 0.25 - (1.0 - np.abs(PMa)) * 0.5
-    MM = MMa.tolist()
-    REQ_to, MOVE_to = REQ.T.copy(), (W_MOVE * D).T.copy()    # row b: from every type to b
-    step = dict(starts=starts, sizes=np.array(sizes), ty=ty, tyP=tyP, tP=tP, gt=gt, M=M, PF=PF, CR=CR,
-                CRT=CR.T.copy(), REQ_to=REQ_to, MOVE_to=MOVE_to, MM=MMa, rho=rho, w_pair=w_pair)
-
-    def travel1(a, b, dt):
-        r = REQ[a, b]
-        c = W_MOVE * D[a, b]
-        return c + (W_TOO_FAST + W_SPEED * (r / dt - 1.0)) if dt < r else c
-
-    def travel_vec(b, dt, types):  # dt > 0 everywhere (inf for "not played yet")
-        return _travel_from(MOVE_to[b].take(types), REQ_to[b].take(types), dt)
-
-    def pair_between(prev, new, w):
-        """prev/new: lists of (type, limb); mean mismatch × W_PAIR × ρ^Δt."""
-        if not use_pair or w < 1e-9:
-            return 0.0
-        tot = 0.0
-        for a, la in prev:
-            row = MM[a]
-            for b, lb in new:
-                tot += row[b][la][lb]
-        return w_pair * w * tot / (len(prev) * len(new))
-
-    def within(b1, b2, h_new):  # b1 on 1-h_new, b2 on h_new, Δt = 0
-        if not use_pair:
-            return 0.0
-        return w_pair * _mismatch(PM[b1][b2], sgn[1 - h_new], sgn[h_new])
-
-    def cross(l_type, r_type):
-        return CR[l_type, r_type]
-
-    # first group
-    if sizes[0] == 1:
-        b = tyl[0]
-        C[0, M + NONE] = PF[b, 0]
-        C[1, M + NONE] = PF[b, 1]
-    else:
-        b1, b2 = tyl[0], tyl[1]
-        for hn in (0, 1):
-            c = PF[b2, hn] + PF[b1, 1 - hn] + within(b1, b2, hn)
-            c += cross(b2, b1) if hn == 0 else cross(b1, b2)
-            C[hn, 0] = c
-
-    t_types = -inf       # the latest time a type state holds (OTIME[:, M:]); H before now, no penalty is left
-    for g in range(1, G):
-        if sizes[g] == 1:
+    _first_group(search, song, costs)
+    for g in range(1, len(song.sizes)):
+        if song.sizes[g] == 1:
             if g >= chunk_end:  # the state-independent terms of the next groups, all at once
-                chunk_start, chunk_end = g, min(G, g + chunk)
-                travel, other, same, leave_k, leave_t = _single_terms(chunk_start, chunk_end, **step)
-            j = g - chunk_start
-            # the other hand plays the note: it travels from where the state says it is
-            np.add(C, travel[j], out=C_other)
-            tp = gtl[g]
-            if tp - t_types < H:  # some type state is recent enough for a penalty (the lag cap)
-                C_other[:, M:] = C[:, M:] + travel_vec(tyl[starts[g]], tp - OTIME[:, M:], np.arange(K1))
-            np.add(C_other, other[j], out=C_other)
-            i1, i0 = C_other.argmin(axis=1).tolist()
-            # the same hand plays it: the other hand's last note is one more behind
-            np.add(C, same[j], out=C_next)
-            last = C_next.item(0, M - 1), C_next.item(1, M - 1)
-            C_next[:, 1:M] = C_next[:, :M - 1]
-            C_next[0, 0] = C_other.item(1, i0)
-            C_next[1, 0] = C_other.item(0, i1)
-            pred[g] = (P + i0, i1)
-            k = leave_k[j]    # the type of the note that leaves the lag window (to lag M)
-            if k != NONE:
-                col = M + k
-                for h in (0, 1):
-                    if last[h] < C_next.item(h, col):
-                        C_next[h, col] = last[h]
-                        OTIME[h, col] = leave_t[j]
-                        t_types = max(t_types, leave_t[j])
-                        merged[g, h] = k
-            C, C_next = C_next, C
+                chunk_start, chunk_end = g, min(len(song.sizes), g + chunk)
+                terms = _single_terms(song, costs, chunk_start, chunk_end)
+            _one_note_step(search, song, costs, g, terms, g - chunk_start)
         else:
-            ps, pn = int(starts[g - 1]), sizes[g - 1]
-            el = ps + pn - 1
-            a, ta = tyl[el], gt[g - 1]
-            s, tp = int(starts[g]), gt[g]
-            dt_same = tp - ta
-            w = rho ** dt_same
-            if pn == 1:
-                prev_of = lambda h: [(a, h)]  # noqa: E731
-            else:
-                pa = tyl[el - 1]
-                prev_of = lambda h: [(pa, 1 - h), (a, h)]  # noqa: E731
-            OT[:M] = tyP[el:el + M][::-1]
-            OTIME[:, :M] = tP[el:el + M][::-1]
-            dt_o = tp - OTIME
-            b1, b2 = tyl[s], tyl[s + 1]
-            ts1, ts2 = travel1(a, b1, dt_same), travel1(a, b2, dt_same)
-            tr1, tr2 = travel_vec(b1, dt_o, OT), travel_vec(b2, dt_o, OT)
-            newC = np.full_like(C, inf)
-            came = []
-            for hn in (0, 1):
-                fixed = PF[b2, hn] + PF[b1, 1 - hn] + within(b1, b2, hn)
-                fixed += cross(b2, b1) if hn == 0 else cross(b1, b2)
-                new = [(b1, 1 - hn), (b2, hn)]
-                cand = np.empty((2, P))
-                for h in (0, 1):
-                    if h == hn:
-                        cand[h] = C[h] + ts2 + tr1[h]
-                    else:
-                        cand[h] = C[h] + ts1 + tr2[h]
-                    cand[h] += fixed + pair_between(prev_of(h), new, w)
-                i = int(cand.argmin())
-                newC[hn, 0] = cand.flat[i]
-                came.append(i)
-            pred[g] = tuple(came)
-            C = newC
+            _two_note_step(search, song, costs, g)
+    return _backtrack(search, song)
 
+
+def _two_note_costs(costs: _StepCosts, b1: int, b2: int, h2: int) -> float:
+    """The costs within a group of notes b1, b2 (types) when limb ``h2`` plays b2 and the other b1:
+    preferred limbs, the pair term (Δt = 0) and the crossing after it."""
+    tb = costs.tb
+    c = tb.pref[b2, h2] + tb.pref[b1, 1 - h2] + (
+        costs.w_pair * _mismatch(tb.pair[b1][b2], LIMB_SIGN[1 - h2], LIMB_SIGN[h2]) if costs.w_pair > 0.0
+        else 0.0)
+    c += tb.cross[b2, b1] if h2 == 0 else tb.cross[b1, b2]
+    return c
+
+
+def _first_group(search: _Search, song: _Song, costs: _StepCosts) -> None:
+    """The states after the first group: the other limb has not played yet (one note) or played the
+    group's first note, lag 1 (two notes)."""
+    M, none = song.lag, song.none
+    if song.sizes[0] == 1:
+        b = song.type_list[0]
+        search.cost[0, M + none] = costs.tb.pref[b, 0]
+        search.cost[1, M + none] = costs.tb.pref[b, 1]
+    else:
+        b1, b2 = song.type_list[0], song.type_list[1]
+        for h2 in (0, 1):
+            search.cost[h2, 0] = _two_note_costs(costs, b1, b2, h2)
+
+
+def _one_note_step(search: _Search, song: _Song, costs: _StepCosts, g: int, terms: "_Terms",
+                   j: int) -> None:
+    """Group g, one note b, whose state-independent terms are ``terms``' row j: either limb plays it."""
+    C, moved, nxt, M = search.cost, search.moved, search.spare, song.lag
+    # the other limb plays the note: it travels from where the state says it is
+    np.add(C, terms.travel[j], out=moved)
+    tp = song.time_list[g]
+    if tp - search.types_time < song.horizon:  # a type state recent enough for a penalty (the lag cap)
+        b = song.type_list[song.starts[g]]
+        moved[:, M:] = C[:, M:] + _travel_from(costs.move_to[b], costs.min_time_to[b],
+                                               tp - search.other_time[:, M:])
+    np.add(moved, terms.other[j], out=moved)
+    i1, i0 = moved.argmin(axis=1).tolist()
+    # the same limb plays it: the other limb's last note is one more behind
+    np.add(C, terms.same[j], out=nxt)
+    last = nxt.item(0, M - 1), nxt.item(1, M - 1)
+    nxt[:, 1:M] = nxt[:, :M - 1]
+    nxt[0, 0] = moved.item(1, i0)
+    nxt[1, 0] = moved.item(0, i1)
+    search.pred[g] = (C.shape[1] + i0, i1)
+    k = terms.leave_type[j]    # the type of the note that leaves the lag window (to lag M)
+    if k != song.none:
+        col = M + k
+        for h in (0, 1):
+            if last[h] < nxt.item(h, col):
+                nxt[h, col] = last[h]
+                search.other_time[h, col] = terms.leave_time[j]
+                search.types_time = max(search.types_time, terms.leave_time[j])
+                search.merged[g, h] = k
+    search.cost, search.spare = nxt, C
+
+
+def _two_note_step(search: _Search, song: _Song, costs: _StepCosts, g: int) -> None:
+    """Group g of two notes b1, b2: for each limb h2 to play b2 (the other one b1), the best state before."""
+    tb, M, C = costs.tb, song.lag, search.cost
+    P = C.shape[1]
+    starts, sizes, tyl = song.starts, song.sizes, song.type_list
+    last = int(starts[g - 1]) + sizes[g - 1] - 1       # the previous group's last note
+    a, ta = tyl[last], song.times[g - 1]
+    s, tp = int(starts[g]), song.times[g]
+    dt_same = tp - ta
+    w = costs.rho ** dt_same
+    if sizes[g - 1] == 1:
+        prev_of = lambda h: [(a, h)]  # noqa: E731
+    else:
+        pa = tyl[last - 1]
+        prev_of = lambda h: [(pa, 1 - h), (a, h)]  # noqa: E731
+    other_type = np.empty(P, dtype=np.int64)
+    other_type[:M] = song.lag_types[last:last + M][::-1]
+    other_type[M:] = np.arange(P - M)
+    search.other_time[:, :M] = song.lag_times[last:last + M][::-1]
+    dt_other = tp - search.other_time
+    b1, b2 = tyl[s], tyl[s + 1]
+    ts1, ts2 = _travel_one(tb, a, b1, dt_same), _travel_one(tb, a, b2, dt_same)
+    tr1, tr2 = (_travel_from(costs.move_to[b].take(other_type), costs.min_time_to[b].take(other_type),
+                             dt_other) for b in (b1, b2))
+    new = np.full_like(C, np.inf)
+    came = []
+    for h2 in (0, 1):
+        fixed = _two_note_costs(costs, b1, b2, h2)
+        notes = [(b1, 1 - h2), (b2, h2)]
+        cand = np.empty((2, P))
+        for h in (0, 1):
+            if h == h2:
+                cand[h] = C[h] + ts2 + tr1[h]
+            else:
+                cand[h] = C[h] + ts1 + tr2[h]
+            cand[h] += fixed + _pair_between(costs, prev_of(h), notes, w)
+        i = int(cand.argmin())
+        new[h2, 0] = cand.flat[i]
+        came.append(i)
+    search.pred[g] = tuple(came)
+    search.cost = new
+
+
+def _travel_one(tb: _Tables, a: int, b: int, dt: float) -> float:
+    """The travel cost of one limb from type a to type b in ``dt`` seconds."""
+    r = tb.min_time[a, b]
+    c = W_MOVE * tb.dist[a, b]
+    return c + (W_TOO_FAST + W_SPEED * (r / dt - 1.0)) if dt < r else c
+
+
+def _pair_between(costs: _StepCosts, prev: list, new: list, w: float) -> float:
+    """The pair term between two groups: ``prev`` / ``new`` lists of (type, limb), ``w`` = ρ^Δt;
+    the mean mismatch × W_PAIR × w."""
+    if not costs.w_pair > 0.0 or w < 1e-9:
+        return 0.0
+    tot = 0.0
+    for a, la in prev:
+        row = costs.mismatch_l[a]
+        for b, lb in new:
+            tot += row[b][la][lb]
+    return costs.w_pair * w * tot / (len(prev) * len(new))
+
+
+def _backtrack(search: _Search, song: _Song) -> tuple[list[int], float]:
+    """The limbs of the best final state's path (per note, in group order) and its total cost."""
+    C, M = search.cost, song.lag
+    P = C.shape[1]
     best = int(C.argmin())
     total = float(C.flat[best])
     if not math.isfinite(total):  # cannot happen: every group was checked to be playable
         raise RuntimeError("no feasible limb assignment")
     h, p = divmod(best, P)
-    limb = [0] * n
-    for g in range(G - 1, -1, -1):
-        s, nn = int(starts[g]), sizes[g]
-        if nn == 1:
+    limb = [0] * len(song.type_list)
+    for g in range(len(song.sizes) - 1, -1, -1):
+        s = int(song.starts[g])
+        if song.sizes[g] == 1:
             limb[s] = h
         else:
             limb[s + 1] = h
@@ -644,10 +761,10 @@ def _optimal(groups, tb: _Tables, rho: float, w_pair: float) -> tuple[list[int],
         if g == 0:
             break
         if p == 0:
-            h, p = divmod(pred[g][h], P)
+            h, p = divmod(search.pred[g][h], P)
         elif p < M:
             p -= 1
-        elif merged.get((g, h)) == p - M:
+        elif search.merged.get((g, h)) == p - M:
             p = M - 1
     return limb, total
 
@@ -658,56 +775,70 @@ def _travel_from(move: np.ndarray, req: np.ndarray, dt: np.ndarray) -> np.ndarra
     return move + np.where(dt < req, W_TOO_FAST + W_SPEED * (req / dt - 1.0), 0.0)
 
 
-def _single_terms(g0, g1, *, starts, sizes, ty, tyP, tP, gt, M, PF, CR, CRT, REQ_to, MOVE_to, MM, rho,
-                  w_pair):
-    """The cost terms of groups g0 … g1-1 that do not depend on the search's state, as if each were one
-    note (b = its first), for every state (2 hands × P = M + K + 1 positions of the other hand):
+@dataclass(frozen=True)
+class _Terms:
+    """The cost terms of N consecutive groups that do not depend on the search's state, each group taken as
+    one note b (its first), for every state (2 limbs × P positions of the other limb):
 
-    travel : (N, 2, P) the other hand's travel to b, from the note a lag state remembers (lag 1 … M) or, for
-             a type state, from that type long enough ago for no penalty
-    other  : (N, 2, P) its preferred-hand, pair and crossing costs (per hand that played the previous note)
-    same   : (N, 2, P) the same hand's travel, preferred-hand, pair and crossing costs
-    leave_k, leave_t : (N,) lists, type and time of the note that leaves the lag window (to lag M)
-
-    Each number is the sum that a step-by-step evaluation gives, term by term in the same order, so
-    the search's result does not depend on the chunking.
+    travel     : (N, 2, P) the other limb's travel to b, from the note a lag state remembers (lag 1 … M)
+                 or, for a type state, from that type long enough ago for no penalty
+    other      : (N, 2, P) its preferred-limb, pair and crossing costs (per limb that played the previous
+                 note)
+    same       : (N, 2, P) the same limb's travel, preferred-limb, pair and crossing costs
+    leave_type, leave_time : N ints / floats (s), the note that leaves the lag window (to lag M)
     """
-    N, K1 = g1 - g0, MOVE_to.shape[0]
+
+    travel: np.ndarray
+    other: np.ndarray
+    same: np.ndarray
+    leave_type: list[int]
+    leave_time: list[float]
+
+
+def _single_terms(song: _Song, costs: _StepCosts, g0: int, g1: int) -> _Terms:
+    """The state-independent terms of groups g0 … g1-1 (:class:`_Terms`). Each number is the sum that a
+    step-by-step evaluation gives, term by term in the same order, so the search's result does not
+    depend on the chunking."""
+    N, K1, M = g1 - g0, costs.move_to.shape[0], song.lag
     P = M + K1
-    el = starts[g0:g1] - 1                                  # each previous group's last note
-    a, b = ty[el], ty[el + 1]
-    tg = gt[g0:g1]
-    dt = tg - gt[g0 - 1:g1 - 1]
-    window = el[:, None] + np.arange(M - 1, -1, -1)         # lag 1 … M, as indices into tyP / tP
-    ab = (b * K1)[:, None] + tyP[window]                    # (from, b) pairs, into the (K1, K1) tables
+    pref, cross, cross_t, move_to, min_time_to = (costs.tb.pref, costs.tb.cross, costs.cross_t,
+                                                  costs.move_to, costs.min_time_to)
+    el = song.starts[g0:g1] - 1                            # each previous group's last note
+    a, b = song.types[el], song.types[el + 1]
+    tg = song.times[g0:g1]
+    dt = tg - song.times[g0 - 1:g1 - 1]
+    window = el[:, None] + np.arange(M - 1, -1, -1)        # lag 1 … M, as indices into lag_types / _times
+    ab = (b * K1)[:, None] + song.lag_types[window]        # (from, b) pairs, into the (K1, K1) tables
 
     travel = np.empty((N, 2, P))
-    travel[:, :, :M] = _travel_from(MOVE_to.take(ab), REQ_to.take(ab), tg[:, None] - tP[window])[:, None]
-    travel[:, :, M:] = MOVE_to[b][:, None]
+    travel[:, :, :M] = _travel_from(move_to.take(ab), min_time_to.take(ab),
+                                    tg[:, None] - song.lag_times[window])[:, None]
+    travel[:, :, M:] = move_to[b][:, None]
 
-    # pair(prev, b) per hand h of the previous group's last note and hand x of b: pair[:, h, x]
-    if w_pair > 0.0:
-        w = np.array([rho ** d for d in dt.tolist()])
-        tot = MM[a, b]
-        two = sizes[g0 - 1:g1 - 1] == 2                  # a previous group of two: (its first, 1-h) too
+    # pair(prev, b) per limb h of the previous group's last note and limb x of b: pair[:, h, x]
+    if costs.w_pair > 0.0:
+        w = np.array([costs.rho ** d for d in dt.tolist()])
+        tot = costs.mismatch[a, b]
+        two = np.array(song.sizes[g0 - 1:g1 - 1]) == 2   # a previous group of two: (its first, 1-h) too
         if two.any():
-            tot = np.where(two[:, None, None], MM[ty[el - 1], b][:, ::-1] + tot, tot)
-        pair = w_pair * w[:, None, None] * tot / np.where(two, 2.0, 1.0)[:, None, None]
+            tot = np.where(two[:, None, None], costs.mismatch[song.types[el - 1], b][:, ::-1] + tot, tot)
+        pair = costs.w_pair * w[:, None, None] * tot / np.where(two, 2.0, 1.0)[:, None, None]
         pair[w < 1e-9] = 0.0
     else:
         pair = np.zeros((N, 2, 2))
 
-    PFb = PF[b]
-    ts = _travel_from(MOVE_to[b, a], REQ_to[b, a], dt)      # the same hand, from a to b
-    fixed = ts[:, None] + PFb + pair[:, (0, 1), (0, 1)]
-    same = np.empty((N, 2, P))                              # + crossing: b by hand 0 (1) vs the other's note
-    np.add(fixed[:, :1], CR.take(ab), out=same[:, 0, :M])
-    np.add(fixed[:, 1:], CRT.take(ab), out=same[:, 1, :M])
-    np.add(fixed[:, :1], CR[b], out=same[:, 0, M:])
-    np.add(fixed[:, 1:], CRT[b], out=same[:, 1, M:])
+    pref_b = pref[b]
+    ts = _travel_from(move_to[b, a], min_time_to[b, a], dt)      # the same limb, from a to b
+    fixed = ts[:, None] + pref_b + pair[:, (0, 1), (0, 1)]
+    same = np.empty((N, 2, P))                              # + crossing: b by limb 0 (1) vs the other's note
+    np.add(fixed[:, :1], cross.take(ab), out=same[:, 0, :M])
+    np.add(fixed[:, 1:], cross_t.take(ab), out=same[:, 1, :M])
+    np.add(fixed[:, :1], cross[b], out=same[:, 0, M:])
+    np.add(fixed[:, 1:], cross_t[b], out=same[:, 1, M:])
     other = np.empty((N, 2, P))
-    other[:] = (PFb[:, ::-1] + pair[:, (0, 1), (1, 0)] + np.stack([CR[a, b], CR[b, a]], axis=1))[:, :, None]
-    return travel, other, same, tyP[el].tolist(), tP[el].tolist()
+    other[:] = (pref_b[:, ::-1] + pair[:, (0, 1), (1, 0)]
+                + np.stack([cross[a, b], cross[b, a]], axis=1))[:, :, None]
+    return _Terms(travel, other, same, song.lag_types[el].tolist(), song.lag_times[el].tolist())
 
 
 # ---- scoring any assignment with the optimal method's cost ------------------------------------
@@ -739,7 +870,7 @@ def score(events: Sequence[DrumEvent], kit: Kit, limbs: Sequence[str | None]) ->
 
 def _score(pairs: list[tuple[_Ev, int]], tb: _Tables, rho: float, w_pair: float) -> float:
     pairs = sorted(pairs, key=lambda x: (x[0].time, x[0].index))
-    K = tb.D.shape[0] - 1
+    K = tb.dist.shape[0] - 1
     groups = _groups([ev for ev, _ in pairs])
     limb_of = {ev.index: x for ev, x in pairs}
     last = [(K, -math.inf), (K, -math.inf)]    # per limb: (type index, time)
@@ -754,24 +885,24 @@ def _score(pairs: list[tuple[_Ev, int]], tb: _Tables, rho: float, w_pair: float)
         for b, x in cur:
             a, ta = last[x]
             dt = tg - ta
-            r = tb.REQ[a, b]
-            total += tb.PF[b, x] + W_MOVE * tb.D[a, b]
+            r = tb.min_time[a, b]
+            total += tb.pref[b, x] + W_MOVE * tb.dist[a, b]
             if dt < r:
                 total += W_TOO_FAST + W_SPEED * (r / dt - 1.0)
         if w_pair > 0:
             if len(cur) == 2:
                 (b1, x1), (b2, x2) = cur
-                total += w_pair * _mismatch(tb.PM[b1][b2], 2 * x1 - 1, 2 * x2 - 1)
+                total += w_pair * _mismatch(tb.pair[b1][b2], 2 * x1 - 1, 2 * x2 - 1)
             if prev is not None:
                 w = rho ** (tg - prev_t)
                 acc = 0.0
                 for a, xa in prev:
                     for b, xb in cur:
-                        acc += _mismatch(tb.PM[a][b], 2 * xa - 1, 2 * xb - 1)
+                        acc += _mismatch(tb.pair[a][b], 2 * xa - 1, 2 * xb - 1)
                 if w >= 1e-9:
                     total += w_pair * w * acc / (len(prev) * len(cur))
         for b, x in cur:
             last[x] = (b, tg)
-        total += tb.CR[last[0][0], last[1][0]]
+        total += tb.cross[last[0][0], last[1][0]]
         prev, prev_t = cur, tg
     return float(total)
