@@ -176,8 +176,9 @@ def pose_library(kit: Kit, profile=None, directory: Path | None = None, *, resol
     try:
         save_library(lib, kit, target, key, name)
     except OSError:
-        pass  # nowhere to write: it still renders, and solves again next time
-    return lib
+        return lib  # nowhere to write: it still renders, and solves again next time
+    # the poses as stored (5 decimals): this run moves exactly as every later run that loads them
+    return load_library(kit, target, key, proportions, grips) or lib
 
 
 def _profile_terms(profile) -> tuple[str, Proportions, dict[str, str], float]:

@@ -399,12 +399,8 @@ def _reorder_window(executor, shape: tuple[int, int]) -> int:
     """How far past the frame the encoder waits for may frames be started: 4x what the workers hold, but
     no more than REORDER_BYTES of frames unless that would leave workers idle (2x what they hold)."""
     per_frame = shape[0] * shape[1] * 3
-    inflight = getattr(executor, "per_worker", 2) * max(1, _worker_count(executor))
+    inflight = executor.per_worker * max(1, executor.worker_count)
     return int(max(8, 2 * inflight, min(4 * inflight, REORDER_BYTES // per_frame)))
-
-
-def _worker_count(executor) -> int:
-    return len(getattr(executor, "_inflight", {})) or getattr(executor, "n_workers", 1) or 1
 
 
 def _quietly(fn) -> None:

@@ -498,7 +498,7 @@ def test_an_exception_in_a_worker_is_raised_here(tmp_path):
     from mvrender.video.executors import LocalExecutor
 
     job = _job()
-    broken = replace(job, cfg=job.cfg.model_copy(update={"stage": "no-such-stage"}))
+    broken = replace(job, plan=replace(job.plan, cfg=job.cfg.model_copy(update={"stage": "no-such-stage"})))
     spec = JobSpec(name="e", output=tmp_path / "e.mp4", work_dir=tmp_path / "e.frames", frames=range(0, 4),
                    inputs={"x": "1"}, quiet=True)
     with pytest.raises(SceneError, match="no-such-stage"):

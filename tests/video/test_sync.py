@@ -171,7 +171,7 @@ def test_without_audio_the_drums_are_synthesised_and_no_audio_is_silent(tmp_path
     its ring-out; --no-audio: no audio track, the same length."""
     from mvrender.animation.kit import load_kit
     from mvrender.animation.perform import read_performance
-    from mvrender.video.render import RING_OUT_S
+    from mvrender.pipeline import RING_OUT_S
 
     mid = _short_midi(tmp_path / "short.mid")
     perf = read_performance(mid, load_kit("rock"), "optimal").performance
