@@ -51,93 +51,121 @@ def _shoe(sole_y: float, heel_z: float, toe_z: float, half_w: float, n: int) -> 
 
 def body_meshes(skeleton: Skeleton, detail: float = 1.0) -> list[MeshPart]:
     """A jointed artist's mannequin: each mesh in the local frame of the joint it follows."""
-    p = skeleton.proportions
-    s = (p.thigh + p.shin + p.pelvis_to_chest + p.chest_to_neck) / (0.45 + 0.44 + 0.28 + 0.24)
-    names = set(skeleton.names)
-    offset = {j.name: np.array(j.offset, float) for j in skeleton.joints}
-    acc = PartCollector()
+    m = _Mannequin(skeleton, detail)
+    m.torso()
+    m.neck_and_head()
+    for side in ("L", "R"):
+        m.arm(side)
+    for side in ("L", "R"):
+        m.leg(side)
+    return m.acc.parts()
+
+
+class _Mannequin:
+    """Collects the mannequin's meshes; lengths scale with the body (``s``: 1 for the reference body)."""
+
     M, J = "mannequin", "mannequin.joint"
-    n = tess(24, detail, 10, 2)
-    nj = tess(18, detail, 8, 2)
-    body = tess(6, detail, 3)
 
-    def add(part, mat, joint, *meshes):
-        if joint in names:
-            acc.add(part, mat, f"joint:{joint}", *meshes)
+    def __init__(self, skeleton: Skeleton, detail: float):
+        p = skeleton.proportions
+        self.s = (p.thigh + p.shin + p.pelvis_to_chest + p.chest_to_neck) / (0.45 + 0.44 + 0.28 + 0.24)
+        self.names = set(skeleton.names)
+        self.offset = {j.name: np.array(j.offset, float) for j in skeleton.joints}
+        self.acc = PartCollector()
+        self.detail = detail
+        self.n = tess(24, detail, 10, 2)
+        self.nj = tess(18, detail, 8, 2)
+        self.body = tess(6, detail, 3)
 
-    def joint_ball(joint, r):
-        add(f"body.joint.{joint}", J, joint, sphere([0, 0, 0], r * s, nj))
+    def add(self, part, mat, joint, *meshes):
+        if joint in self.names:
+            self.acc.add(part, mat, f"joint:{joint}", *meshes)
 
-    def limb(part, joint, child, r0, r1, bulge=0.0):
-        if joint in names and child in names:
-            add(part, M, joint, capsule([0, 0, 0], offset[child], r0 * s, r1 * s, n, 4, bulge * s, body))
+    def joint_ball(self, joint, r):
+        self.add(f"body.joint.{joint}", self.J, joint, sphere([0, 0, 0], r * self.s, self.nj))
 
-    # torso
-    add("body.pelvis", M, "pelvis", _egg([0, -0.012 * s, 0.008 * s], 0.160 * s, 0.112 * s,
-                                          0.082 * s, 0.095 * s, n, tess(12, detail, 6, 2), widen=0.05))
-    if "chest" in names:
+    def limb(self, part, joint, child, r0, r1, bulge=0.0):
+        s = self.s
+        if joint in self.names and child in self.names:
+            self.add(part, self.M, joint, capsule([0, 0, 0], self.offset[child], r0 * s, r1 * s, self.n, 4,
+                                                  bulge * s, self.body))
+
+    def torso(self) -> None:
+        s, n, d, M, J, offset = self.s, self.n, self.detail, self.M, self.J, self.offset
+        self.add("body.pelvis", M, "pelvis", _egg([0, -0.012 * s, 0.008 * s], 0.160 * s, 0.112 * s,
+                                                   0.082 * s, 0.095 * s, n, tess(12, d, 6, 2), widen=0.05))
+        if "chest" not in self.names:
+            return
         chest_o = offset["chest"]
-        add("body.abdomen", M, "spine", _egg(0.5 * chest_o + [0, 0, 0.004 * s], 0.128 * s, 0.092 * s,
-                                             0.5 * chest_o[1] + 0.03 * s, 0.5 * chest_o[1] + 0.02 * s,
-                                             n, tess(12, detail, 6, 2), widen=0.08))
-        add("body.joint.spine", J, "spine", ellipsoid([0, 0, 0], (0.118 * s, 0.045 * s, 0.082 * s), n))
-    neck_o = offset.get("neck", np.array([0, 0.24, 0]))
-    if "chest" in names:
+        self.add("body.abdomen", M, "spine", _egg(0.5 * chest_o + [0, 0, 0.004 * s], 0.128 * s, 0.092 * s,
+                                                  0.5 * chest_o[1] + 0.03 * s, 0.5 * chest_o[1] + 0.02 * s,
+                                                  n, tess(12, d, 6, 2), widen=0.08))
+        self.add("body.joint.spine", J, "spine", ellipsoid([0, 0, 0], (0.118 * s, 0.045 * s, 0.082 * s), n))
+        neck_o = offset.get("neck", np.array([0, 0.24, 0]))
         prof = [(0.0, -0.02), (0.70, 0.0), (0.84, 0.04), (0.95, 0.10), (1.0, 0.15), (0.97, 0.19),
                 (0.86, 0.225), (0.62, 0.25), (0.32, 0.262), (0.0, 0.266)]
         ch = lathe([(r, y * neck_o[1] / 0.24) for r, y in prof], n)
         ch.vertices = ch.vertices * [0.172 * s, 1.0, 0.112 * s] + [0, 0, 0.006 * s]
-        add("body.chest", M, "chest", ch)
-        add("body.joint.chest", J, "chest", ellipsoid([0, 0, 0], (0.112 * s, 0.04 * s, 0.08 * s), n))
-    if "neck" in names:
-        head_o = offset.get("head", np.array([0, 0.09, 0]))
-        add("body.neck", M, "neck", capsule([0, -0.01 * s, 0.004 * s], head_o, 0.046 * s, 0.042 * s, n, 3, 0, 2))
-        joint_ball("neck", 0.052)
-    if "head" in names:
-        head = _egg([0, 0.112 * s, 0.008 * s], 0.076 * s, 0.094 * s, 0.118 * s, 0.112 * s, tess(32, detail, 12, 2),
-                    tess(16, detail, 8, 2), widen=0.08)
-        nose = ellipsoid([0, 0.088 * s, -0.083 * s], (0.012 * s, 0.021 * s, 0.016 * s), tess(12, detail, 6, 2),
+        self.add("body.chest", M, "chest", ch)
+        self.add("body.joint.chest", J, "chest", ellipsoid([0, 0, 0], (0.112 * s, 0.04 * s, 0.08 * s), n))
+
+    def neck_and_head(self) -> None:
+        s, n, d, M = self.s, self.n, self.detail, self.M
+        if "neck" in self.names:
+            head_o = self.offset.get("head", np.array([0, 0.09, 0]))
+            self.add("body.neck", M, "neck", capsule([0, -0.01 * s, 0.004 * s], head_o, 0.046 * s, 0.042 * s,
+                                                     n, 3, 0, 2))
+            self.joint_ball("neck", 0.052)
+        if "head" not in self.names:
+            return
+        head = _egg([0, 0.112 * s, 0.008 * s], 0.076 * s, 0.094 * s, 0.118 * s, 0.112 * s, tess(32, d, 12, 2),
+                    tess(16, d, 8, 2), widen=0.08)
+        nose = ellipsoid([0, 0.088 * s, -0.083 * s], (0.012 * s, 0.021 * s, 0.016 * s), tess(12, d, 6, 2),
                          frame_from_axes([1, 0, 0], [0, math.cos(0.25), -math.sin(0.25)]))
-        add("body.head", M, "head", head, nose)
+        self.add("body.head", M, "head", head, nose)
         ears = [ellipsoid([sx * 0.074 * s, 0.108 * s, 0.014 * s], (0.010 * s, 0.026 * s, 0.016 * s),
-                          tess(10, detail, 6, 2)) for sx in (-1, 1)]
-        add("body.head", M, "head", *ears)
-        joint_ball("head", 0.040)
-    # arms
-    for side in ("L", "R"):
-        sx = -1.0 if side == "L" else 1.0
-        limb(f"body.clavicle.{side}", f"clavicle.{side}", f"shoulder.{side}", 0.046, 0.05)
-        joint_ball(f"shoulder.{side}", 0.052)
-        limb(f"body.upperarm.{side}", f"shoulder.{side}", f"elbow.{side}", 0.047, 0.037, 0.006)
-        joint_ball(f"elbow.{side}", 0.040)
-        limb(f"body.forearm.{side}", f"elbow.{side}", f"wrist.{side}", 0.038, 0.027, 0.005)
-        joint_ball(f"wrist.{side}", 0.029)
+                          tess(10, d, 6, 2)) for sx in (-1, 1)]
+        self.add("body.head", M, "head", *ears)
+        self.joint_ball("head", 0.040)
+
+    def arm(self, side: str) -> None:
+        self.limb(f"body.clavicle.{side}", f"clavicle.{side}", f"shoulder.{side}", 0.046, 0.05)
+        self.joint_ball(f"shoulder.{side}", 0.052)
+        self.limb(f"body.upperarm.{side}", f"shoulder.{side}", f"elbow.{side}", 0.047, 0.037, 0.006)
+        self.joint_ball(f"elbow.{side}", 0.040)
+        self.limb(f"body.forearm.{side}", f"elbow.{side}", f"wrist.{side}", 0.038, 0.027, 0.005)
+        self.joint_ball(f"wrist.{side}", 0.029)
+        if f"grip.{side}" in self.names:
+            self.hand(side)
+
+    def hand(self, side: str) -> None:
+        """A fist around the grip point, in the grip frame."""
+        s, d, nj, sx = self.s, self.detail, self.nj, (-1.0 if side == "L" else 1.0)
         grip = f"grip.{side}"
-        if grip in names:
-            hand = offset[grip]       # wrist → grip, in the wrist frame; the fist is around the grip point
-            up = -hand                # grip → wrist, in the grip frame
-            hs = np.linalg.norm(hand) / 0.085
-            fist = ellipsoid([sx * 0.010 * s, 0.004 * hs, 0.002 * s], (0.034 * s, 0.047 * hs, 0.038 * s), nj)
-            palm = ellipsoid(0.55 * up + [sx * 0.006 * s, 0, 0], (0.026 * s, 0.045 * hs, 0.036 * s), nj)
-            thumb = capsule([-sx * 0.010 * s, 0.040 * hs, -0.028 * s], [-sx * 0.016 * s, 0.006 * hs, -0.020 * s],
-                            0.011 * s, 0.0095 * s, tess(12, detail, 6, 2), 3, 0.0, 2)
-            knuckles = capsule([sx * 0.004 * s, 0.038 * hs, -0.030 * s], [sx * 0.004 * s, -0.034 * hs, -0.028 * s],
-                               0.013 * s, 0.012 * s, tess(12, detail, 6, 2), 3, 0.0, 3)
-            add(f"body.hand.{side}", M, grip, fist, palm, thumb, knuckles)
-    # legs
-    for side in ("L", "R"):
-        joint_ball(f"hip.{side}", 0.080)
-        limb(f"body.thigh.{side}", f"hip.{side}", f"knee.{side}", 0.080, 0.055, 0.008)
-        joint_ball(f"knee.{side}", 0.057)
-        limb(f"body.shin.{side}", f"knee.{side}", f"ankle.{side}", 0.053, 0.036, 0.009)
-        joint_ball(f"ankle.{side}", 0.038)
+        hand = self.offset[grip]  # wrist → grip, in the wrist frame
+        up = -hand                # grip → wrist, in the grip frame
+        hs = np.linalg.norm(hand) / 0.085
+        fist = ellipsoid([sx * 0.010 * s, 0.004 * hs, 0.002 * s], (0.034 * s, 0.047 * hs, 0.038 * s), nj)
+        palm = ellipsoid(0.55 * up + [sx * 0.006 * s, 0, 0], (0.026 * s, 0.045 * hs, 0.036 * s), nj)
+        thumb = capsule([-sx * 0.010 * s, 0.040 * hs, -0.028 * s], [-sx * 0.016 * s, 0.006 * hs, -0.020 * s],
+                        0.011 * s, 0.0095 * s, tess(12, d, 6, 2), 3, 0.0, 2)
+        knuckles = capsule([sx * 0.004 * s, 0.038 * hs, -0.030 * s], [sx * 0.004 * s, -0.034 * hs, -0.028 * s],
+                           0.013 * s, 0.012 * s, tess(12, d, 6, 2), 3, 0.0, 3)
+        self.add(f"body.hand.{side}", self.M, grip, fist, palm, thumb, knuckles)
+
+    def leg(self, side: str) -> None:
+        s = self.s
+        self.joint_ball(f"hip.{side}", 0.080)
+        self.limb(f"body.thigh.{side}", f"hip.{side}", f"knee.{side}", 0.080, 0.055, 0.008)
+        self.joint_ball(f"knee.{side}", 0.057)
+        self.limb(f"body.shin.{side}", f"knee.{side}", f"ankle.{side}", 0.053, 0.036, 0.009)
+        self.joint_ball(f"ankle.{side}", 0.038)
         ankle, toe = f"ankle.{side}", f"toe.{side}"
-        if ankle in names and toe in names:
-            t = offset[toe]           # ball of the foot, in the ankle frame (sole height, forwards -Z)
+        if ankle in self.names and toe in self.names:
+            t = self.offset[toe]  # ball of the foot, in the ankle frame (sole height, forwards -Z)
             heel_z = 0.075 * s
             toe_z = t[2] - 0.075 * s
-            add(f"body.shoe.{side}", "shoe", ankle, _shoe(t[1], heel_z, toe_z, 0.048 * s, n))
-    return acc.parts()
+            self.add(f"body.shoe.{side}", "shoe", ankle, _shoe(t[1], heel_z, toe_z, 0.048 * s, self.n))
 
 
 # ================================================================================================
