@@ -27,7 +27,8 @@ def _frames_arg(text: str) -> tuple[int, int | None]:
 def _common_midi(p: argparse.ArgumentParser) -> None:
     p.add_argument("midi", type=Path, help="the drum part: a Standard MIDI File")
     p.add_argument("--kit", default="rock", help="kit name in kits/ or a kit .toml (default rock)")
-    p.add_argument("--profile", default="default", help="drummer profile in poses/ or a .toml (default default)")
+    p.add_argument("--profile", default="default",
+                   help="drummer profile in poses/ or a .toml (default default)")
     p.add_argument("--hands", default=None, choices=("simple", "pairwise", "optimal"),
                    help="limb assignment algorithm (default: the profile's, optimal)")
     p.add_argument("--drum-channel", type=int, default=None, metavar="N", help="1-based channel (default 10)")
@@ -60,9 +61,11 @@ def _render_parser(sub) -> None:
                    help="shift the audio against the MIDI (positive: audio starts later)")
     _config_args(r, "render preset in configs/ or a .toml (default preview)")
     r.add_argument("-o", "--output", type=Path, default=None, help="output MP4 (default out/<song>.mp4)")
-    r.add_argument("--frames", type=_frames_arg, default=None, metavar="A:B", help="render frames A..B-1 only")
+    r.add_argument("--frames", type=_frames_arg, default=None, metavar="A:B",
+                   help="render frames A..B-1 only")
     _executor_args(r)
-    r.add_argument("--work-dir", type=Path, default=None, help="frames and manifest (default out/<name>.frames)")
+    r.add_argument("--work-dir", type=Path, default=None,
+                   help="frames and manifest (default out/<name>.frames)")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--resume", dest="resume", action="store_true", default=True,
                    help="skip frames already rendered for the same inputs (the default)")
@@ -123,7 +126,8 @@ def _compare_parser(sub) -> None:
     cp.add_argument("b", type=Path, help="the reference")
     cp.add_argument("--diff", type=Path, default=None, help="write a false-colour difference image (.png)")
     cp.add_argument("--metric", choices=("relmse", "dssim"), default="relmse",
-                    help="what --tolerance bounds: relmse (linear relative MSE, the default) or dssim (1 - SSIM)")
+                    help="what --tolerance bounds: relmse (linear relative MSE, the default)"
+                         " or dssim (1 - SSIM)")
     cp.add_argument("--tolerance", type=float, default=None,
                     help="exit 1 when the metric exceeds this (e.g. 2e-3 for relmse)")
 
@@ -180,8 +184,8 @@ def cmd_motion(args) -> int:
     motion = song.motion(times)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     motion.save(args.output)
-    print(f"{args.output}: {len(times)} samples, {len(motion.joint_names)} joints, {len(motion.part_names)} parts,"
-          f" {len(motion.site_names)} sites, {len(motion.events)} events")
+    print(f"{args.output}: {len(times)} samples, {len(motion.joint_names)} joints,"
+          f" {len(motion.part_names)} parts, {len(motion.site_names)} sites, {len(motion.events)} events")
     return 0
 
 
@@ -247,9 +251,11 @@ def _print_cuts(args, song) -> int:
         print(json.dumps(rows, indent=1))
         return 0
     print(f"{song.reading.midi.path}: {len(shots)} shots, {len(shots) - 1} cuts over {song.duration_s:.2f} s"
-          f" (phrase {d.phrase_bars} bars, cuts at least {d.min_shot_bars:g} bar apart; rigs {', '.join(d.rigs)})")
+          f" (phrase {d.phrase_bars} bars, cuts at least {d.min_shot_bars:g} bar apart;"
+          f" rigs {', '.join(d.rigs)})")
     if cfg.camera.rig != "auto":
-        print(f"note: {cfg.name} renders with camera.rig = {cfg.camera.rig!r}; --set camera.rig=auto uses these cuts")
+        print(f"note: {cfg.name} renders with camera.rig = {cfg.camera.rig!r};"
+              " --set camera.rig=auto uses these cuts")
     for line in format_cuts(shots, grid):
         print(line)
     return 0
@@ -297,5 +303,12 @@ def cmd_compare(args) -> int:
     return 1 if failed else 0
 
 
-COMMANDS = {"compare": cmd_compare, "render": cmd_render, "motion": cmd_motion, "check": cmd_check, "still": cmd_still,
-            "demo": cmd_demo, "poses": cmd_poses}
+COMMANDS = {
+    "compare": cmd_compare,
+    "render": cmd_render,
+    "motion": cmd_motion,
+    "check": cmd_check,
+    "still": cmd_still,
+    "demo": cmd_demo,
+    "poses": cmd_poses,
+}
