@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 LLVM_STAMP := $(VENV)/.llvm
 
-.PHONY: setup demo test test-fast golden clean
+.PHONY: setup demo test test-fast lint golden clean
 
 setup: $(STAMP) $(LLVM_STAMP)
 
@@ -26,7 +26,10 @@ $(LLVM_STAMP): | $(VENV)/bin/python
 demo: setup
 	$(PY) -m mvrender demo
 
-test: setup
+lint: setup
+	$(VENV)/bin/ruff check mvrender tests bench
+
+test: setup lint
 	$(VENV)/bin/pytest -q
 
 test-fast: setup

@@ -31,9 +31,9 @@ import numpy as np
 from mido.midifiles.meta import build_meta_message
 
 from ..errors import KitError, MidiError
+from ..resources import data_dir
 from .events import DrumEvent
 
-DEFAULT_NOTE_MAP = Path(__file__).resolve().parents[2] / "kits" / "notemap-gm.toml"
 DEFAULT_TEMPO_US = 500_000                       # 120 bpm
 SMPTE_FPS = {-24: 24.0, -25: 25.0, -29: 30000 / 1001, -30: 30.0}
 TD11_ONLY_NOTES = frozenset({22, 26})            # hi-hat edge notes only the Roland TD-11 sends
@@ -61,9 +61,10 @@ class NoteMap(Mapping):
         return len(self.gm)
 
 
-def load_note_map(path: str | Path = DEFAULT_NOTE_MAP) -> NoteMap:
-    """Read and validate a note-map TOML: tables ``[gm]`` (required) and ``[td11]`` (optional)."""
-    path = Path(path)
+def load_note_map(path: str | Path | None = None) -> NoteMap:
+    """Read and validate a note-map TOML: tables ``[gm]`` (required) and ``[td11]`` (optional); None: the
+    shipped General MIDI map (``kits/notemap-gm.toml``)."""
+    path = Path(path) if path is not None else data_dir("kits") / "notemap-gm.toml"
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as e:

@@ -1,0 +1,57 @@
+"""The stages' import rules (docs/ARCHITECTURE.md), read from the source: a change that breaks them fails
+here rather than in a review."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "mvrender"
+
+
+def _imports(path: Path) -> list[tuple[str, tuple[str, ...]]]:
+    """(module, names) of every ``from mvrender… import names`` / ``import mvrender…`` in a file, at any
+    depth (function-level imports count too)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("mvrender"):
+            out.append((node.module, tuple(a.name for a in node.names)))
+        elif isinstance(node, ast.Import):
+            out += [(a.name, ()) for a in node.names if a.name.startswith("mvrender")]
+    return out
+
+
+def _modules(folder: str) -> list[Path]:
+    return sorted((PACKAGE / folder).glob("*.py"))
+
+
+@pytest.mark.parametrize("path", _modules("animation"), ids=lambda p: p.name)
+def test_animation_imports_no_later_stage(path):
+    bad = [m for m, _ in _imports(path) if m.startswith(("mvrender.scene", "mvrender.video", "mvrender.pipeline",
+                                                          "mvrender.cli"))]
+    assert not bad, f"{path.name} imports {bad}"
+
+
+@pytest.mark.parametrize("path", _modules("scene"), ids=lambda p: p.name)
+def test_scene_imports_neither_video_nor_the_pipeline(path):
+    bad = [m for m, _ in _imports(path) if m.startswith(("mvrender.video", "mvrender.pipeline", "mvrender.cli"))]
+    assert not bad, f"{path.name} imports {bad}"
+
+
+ALLOWED_FROM_ANIMATION = {"mvrender.animation.motion": {"Motion", "EVENT_DTYPE"},
+                          "mvrender.animation.grid": {"SongGrid"}}
+
+
+@pytest.mark.parametrize("path", _modules("video"), ids=lambda p: p.name)
+def test_video_takes_only_the_motion_and_the_song_grid_from_animation(path):
+    for module, names in _imports(path):
+        if module.startswith(("mvrender.pipeline", "mvrender.cli")):
+            pytest.fail(f"{path.name} imports {module}")
+        if module.startswith("mvrender.animation"):
+            allowed = ALLOWED_FROM_ANIMATION.get(module, set())
+            assert set(names) <= allowed, f"{path.name} imports {names} from {module}"
+
+
+def test_no_module_finds_its_data_by_walking_up_from_its_own_file():
+    offenders = [p.relative_to(PACKAGE) for p in PACKAGE.rglob("*.py") if "__file__" in p.read_text()]
+    assert not offenders, f"use mvrender.resources.data_dir: {offenders}"
