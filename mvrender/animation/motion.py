@@ -7,26 +7,32 @@ This is the animation stage's product and the contract of ``mvrender motion`` (D
     events: structured (time_s, type, limb, velocity), one row per played event, sorted by time
 
 Metres, right-handed, +Y up, the drummer faces -Z.
+
+:func:`compute_motion` runs the stages in order: the events as arrays and the hi-hat foot's level
+track, the parts the hands strike (cymbals, hi-hat top), every limb's key-frame track sampled at the
+frames (the hands corrected for where their hit points have moved, and kept clear of the kit), the
+head and the nod, forward kinematics, then the pedals, parts and sites (:mod:`.parts`).
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from mvrender.animation.events import DrumEvent
-from mvrender.animation.kinematics import forward_kinematics, transform_points
-from mvrender.animation.kit import (BEATER_LENGTH, BEATER_RADIUS, BEATER_REST_DEG, FOOTBOARD_DOWN_DEG,
-                                    FOOTBOARD_UP_DEG, Kit, _rigid)
-from mvrender.animation.kit import FOOT_BALL_ON_BOARD
 from mvrender.animation.clearance import clear_travel
-from mvrender.animation.poses import FOOT_LIFT, PoseLibrary
-from mvrender.animation.secondary import beat_nod, cymbal_angles, head_follow
-from mvrender.animation.strokes import ARM_SCRIPT, LEG_SCRIPT, Strokes, build_track, sample_smooth, scalar_track
+from mvrender.animation.events import DrumEvent
+from mvrender.animation.kinematics import forward_kinematics
+from mvrender.animation.kit import Kit
+from mvrender.animation.parts import (board_fraction, hit_points_at, hit_sites, part_world, pedal_level,
+                                      pedal_parts, site_world, struck_parts)
+from mvrender.animation.poses import PoseLibrary
+from mvrender.animation.secondary import beat_nod, head_follow
+from mvrender.animation.strokes import (ARM_SCRIPT, LEG_SCRIPT, Strokes, build_track, sample_smooth,
+                                        scalar_track)
 from mvrender.fsio import atomic_path
 
 EVENT_DTYPE = np.dtype([("time_s", "f8"), ("type", "U16"), ("limb", "U2"), ("velocity", "f4")])
@@ -81,34 +87,50 @@ class Performance:
     duration_s: float
 
 
-def _hit_sites(kit: Kit) -> dict[str, tuple[str | None, np.ndarray]]:
-    """For each event type: the moving part its hit point rides on (or None) and the local point."""
-    out = {}
-    for t in kit.events:
-        piece = kit.events[t].piece
-        kind = kit.pieces[piece].kind
-        local = kit.hit_local(t)
-        if kind == "cymbal":
-            out[t] = (f"cymbal.{piece}", local)
-        elif kind == "hihat" and set(kit.events[t].limbs) & {"L", "R"}:
-            if t == "HIHATOPEN":
-                local = local - np.array([0.0, kit.pieces[piece].open_gap, 0.0])
-            out[t] = ("hihat.top", local)
-        else:
-            out[t] = (None, kit.hit_point(t))
-    return out
+@dataclass(frozen=True)
+class _Played:
+    """The performance's events as arrays (N,), input order: times s, types (str array, and as a list),
+    velocities 0..1, the kit piece each type strikes, the limb that plays it."""
+
+    times: np.ndarray
+    types: np.ndarray
+    type_list: list[str]
+    velocity: np.ndarray
+    piece: np.ndarray
+    limbs: np.ndarray
+
+    @classmethod
+    def of(cls, perf: Performance, kit: Kit) -> "_Played":
+        types = [e.type for e in perf.events]
+        return cls(np.array([e.time_s for e in perf.events]), np.array(types, dtype=str), types,
+                   np.array([e.velocity01 for e in perf.events]),
+                   np.array([kit.events[t].piece for t in types], dtype=str), np.array(perf.limbs))
 
 
-def pedal_level(h: np.ndarray, lib_board_fraction: float) -> np.ndarray:
-    """Foot stroke height h (0 DOWN … 1 UP) → pedal position b (0 pressed … 1 at rest)."""
-    return np.clip(h / lib_board_fraction, 0.0, 1.0)
+@dataclass(frozen=True)
+class _HiHat:
+    """The hi-hat (if the kit has one) and its pedal: the foot's level h (0 pressed … 1 UP) as a function
+    of time (``level``) and at the frames (``frames`` (T,)); ``frac``: :func:`board_fraction`."""
 
+    piece: str | None
+    pedal: str | None
+    foot: str | None
+    level: Callable[[np.ndarray], np.ndarray]
+    frames: np.ndarray
+    frac: float
 
-def board_fraction() -> float:
-    """Fraction of the foot's DOWN→UP travel at which the ball of the foot meets the resting board."""
-    travel = FOOT_BALL_ON_BOARD * (math.sin(math.radians(FOOTBOARD_UP_DEG))
-                                   - math.sin(math.radians(FOOTBOARD_DOWN_DEG)))
-    return travel / (travel + FOOT_LIFT)
+    @classmethod
+    def of(cls, perf: Performance, kit: Kit, times: np.ndarray) -> "_HiHat":
+        frac = board_fraction()
+        piece = next((n for n, p in kit.pieces.items() if p.kind == "hihat"), None)
+        pedal = kit.pedal_name_of_piece(piece) if piece else None
+        foot = kit.spec.pedals[pedal].foot if pedal else None
+        level = _foot_level_track(perf, kit, foot, frac)
+        return cls(piece, pedal, foot, level, level(times), frac)
+
+    def opening(self, kit: Kit, h: np.ndarray) -> np.ndarray:
+        """How far (metres) the top is lifted at foot levels ``h``."""
+        return pedal_level(h, self.frac) * kit.pieces[self.piece].open_gap
 
 
 # The stage's matrix products are small (a few columns): a second BLAS thread only spins a core, and when
@@ -118,64 +140,46 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     """Sample the performance at ``times`` (T,) seconds → Motion."""
     times = np.asarray(times, dtype=np.float64)
     sk = lib.skeleton
-    T = len(times)
-    params = kit.params
+    played, hat = _Played.of(perf, kit), _HiHat.of(perf, kit, times)
+    rest_parts = kit.rest_parts()
+    # parts whose state the strokes depend on: hi-hat openness first (its foot), cymbals
+    moving = struck_parts(kit, rest_parts, times, played.times, played.velocity, played.piece,
+                          hat.opening(kit, hat.frames) if "hihat.top" in rest_parts else None)
+    sites = hit_sites(kit)      # hit points riding on the moving parts, for the contact correction
     # (J, 3, T) degrees, frame-last so every write is contiguous; float32, the precision FK works in (the
     # tracks are sampled in float64 and rounded once, here)
-    angles = np.empty((len(sk.names), 3, T), dtype=np.float32)
+    angles = np.empty((len(sk.names), 3, len(times)), dtype=np.float32)
     angles[:] = lib.base[:, :, None]
-    ev_times = np.array([e.time_s for e in perf.events])
-    ev_types = [e.type for e in perf.events]
-    ev_types_arr = np.array(ev_types, dtype=str)
-    ev_vel = np.array([e.velocity01 for e in perf.events])
-    ev_piece = np.array([kit.events[t].piece for t in ev_types], dtype=str)
-    limbs = np.array(perf.limbs)
-    frac = board_fraction()
+    pedal_h = _limb_angles(angles, played, kit, lib, hat, rest_parts, sites, times)
+    _head_and_nod(angles, played, perf, lib, times)
+    joint_world = forward_kinematics(sk.parents, sk.offsets, angles.transpose(2, 0, 1), dtype=np.float32)
+    moving.update(pedal_parts(kit, rest_parts, pedal_h, hat.frac, len(times)))
+    part_names, parts = part_world(rest_parts, moving, sk, joint_world)
+    site_names, site_at = site_world(kit, sk, joint_world, moving, sites)
+    return Motion(frame_times=times, joint_names=np.array(sk.names), joint_world=joint_world,
+                  part_names=np.array(part_names), part_world=parts, site_names=np.array(site_names),
+                  site_world=site_at, events=_event_table(perf))
 
-    # -- parts whose state the strokes depend on: hi-hat openness first (its foot), cymbals --------
-    rest_parts = kit.rest_parts()
-    part_names = [*sorted(rest_parts), "stick.L", "stick.R"]    # sorted: kit part names are "beater.…" to "hihat.…"
-    hat_piece = next((n for n, p in kit.pieces.items() if p.kind == "hihat"), None)
-    hat_pedal = kit.pedal_name_of_piece(hat_piece) if hat_piece else None
-    hat_foot = kit.spec.pedals[hat_pedal].foot if hat_pedal else None
-    hat_h = _foot_level_track(perf, kit, hat_foot, frac)
-    hat_h_frames = hat_h(times)
-    moving: dict[str, _Linear] = {}       # kit part name → its transforms over the frames
-    for name, m in rest_parts.items():
-        if name.startswith("cymbal."):
-            piece = name.split(".", 1)[1]
-            sel = ev_piece == piece
-            eta, amax, beta = kit.cymbal_params(piece)
-            moving[name] = _swung(m, cymbal_angles(ev_times[sel], ev_vel[sel], times, eta, amax, beta))
-        elif name == "hihat.top":
-            lift = pedal_level(hat_h_frames, frac) * kit.pieces[hat_piece].open_gap   # openness 0 … 1
-            moving[name] = _lifted(m, lift)
 
-    # -- hit sites (they ride on the moving parts) at the event times, for contact correction ------
-    sites_def = _hit_sites(kit)
-
-    def hit_at(event_type: str, t: np.ndarray) -> np.ndarray:
-        part, local = sites_def[event_type]
-        if part is None:
-            return np.repeat(local[None], len(t), axis=0)
-        if part == "hihat.top":
-            m = rest_parts[part]
-            lift = pedal_level(hat_h(t), frac) * kit.pieces[hat_piece].open_gap
-            return transform_points(m, local)[None] + lift[:, None] * m[:3, 1]
-        return np.repeat(transform_points(rest_parts[part], local)[None], len(t), axis=0)  # swing is 0 at a hit
-
-    # -- limbs ------------------------------------------------------------------------------------------
-    pedal_h: dict[str, np.ndarray] = {}     # pedal name → foot stroke level (0 pressed … 1 UP)
+def _limb_angles(angles: np.ndarray, played: _Played, kit: Kit, lib: PoseLibrary, hat: _HiHat,
+                 rest_parts: dict[str, np.ndarray], sites: dict, times: np.ndarray) -> dict[str, np.ndarray]:
+    """Every limb chain's angles over the frames, written into ``angles`` (J, 3, T) degrees. Returns the
+    foot stroke level (T,) (0 pressed … 1 UP) of each pedal that a foot plays, by pedal name."""
+    params = kit.params
+    pedal_h: dict[str, np.ndarray] = {}
     for limb in ("L", "R", "LF", "RF"):
-        idx = np.flatnonzero(limbs == limb) if len(limbs) else np.zeros(0, int)
+        idx = np.flatnonzero(played.limbs == limb) if len(played.limbs) else np.zeros(0, int)
         chain = lib.chain_indices(limb)
         offsets = np.zeros((len(idx), 3))   # how far each event's hit point has moved from the rest kit's
         if limb in ("L", "R"):
-            types_here = ev_types_arr[idx]
+            types_here = played.types[idx]
             for t in np.unique(types_here):
                 of_type = types_here == t
-                offsets[of_type] = hit_at(t, ev_times[idx[of_type]]) - kit.hit_point(t)
-        strokes = _limb_strokes(lib, kit, limb, ev_times[idx], ev_types_arr[idx], ev_vel[idx], offsets)
+                at = hit_points_at(sites, rest_parts, t, lambda s: hat.opening(kit, hat.level(s)),
+                                   played.times[idx[of_type]])
+                offsets[of_type] = at - kit.hit_point(t)
+        strokes = _limb_strokes(lib, kit, limb, played.times[idx], played.types[idx], played.velocity[idx],
+                                offsets)
         idle = lib.idle[limb]
         if limb in ("L", "R"):
             track = build_track(strokes, idle, params.delta, params.a, ARM_SCRIPT)
@@ -183,94 +187,54 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
             angles[chain] = track.sample_frame_last(times)
             continue
         kinds = np.array([kit.pieces[kit.events[t].piece].kind for t in strokes.types], dtype=str)
-        if limb == hat_foot and not np.any((kinds == "kick") & (strokes.types != "HIHATPEDAL")):
+        if limb == hat.foot and not np.any((kinds == "kick") & (strokes.types != "HIHATPEDAL")):
             # the hi-hat foot follows the hat's level track (pedal strokes + open/closed states + CC4)
             ref = _foot_ref(lib, limb, "HIHATPEDAL")
             if ref is not None:
                 down_a, diff = ref
-                angles[chain] = down_a[:, :, None] + diff[:, :, None] * hat_h_frames
+                angles[chain] = down_a[:, :, None] + diff[:, :, None] * hat.frames
             continue
         angles[chain] = build_track(strokes, idle, params.delta, params.a, LEG_SCRIPT,
                                     lift_travel=False).sample_frame_last(times)
-        # each kick pedal under this foot follows the foot's strokes on it (idle: at rest, UP)
-        pieces = np.array([kit.events[t].piece for t in strokes.types], dtype=str)
-        for pname, pedal in kit.spec.pedals.items():
-            if pedal.foot != limb or kit.pieces[pedal.piece].kind != "kick":
-                continue
-            on = pieces == pedal.piece
-            n = int(on.sum())
-            mine = Strokes(strokes.times[on], strokes.types[on], strokes.velocity[on], strokes.el[on],
-                           np.zeros((n, 1, 3)), np.ones((n, 1, 3)))
-            track = build_track(mine, _ONE1, params.delta, params.a, {0: (1.0,), 1: (1.0,)}, lift_travel=False)
-            pedal_h[pname] = track.sample_frame_last(times)[0, 0]
-    if hat_pedal is not None:
-        pedal_h[hat_pedal] = hat_h_frames
+        pedal_h.update(_kick_levels(strokes, kit, limb, times))
+    if hat.pedal is not None:
+        pedal_h[hat.pedal] = hat.frames
+    return pedal_h
 
-    # -- head follows the hands; the neck nods on the beat -------------------------------------------
-    hand_idx = [i for i in range(len(limbs)) if limbs[i] in ("L", "R") and ev_types[i] in lib.head]
+
+def _kick_levels(strokes: Strokes, kit: Kit, limb: str, times: np.ndarray) -> dict[str, np.ndarray]:
+    """Each kick pedal under foot ``limb`` follows the foot's strokes on it (idle: at rest, UP): its level
+    (T,) 0 pressed … 1 UP, by pedal name."""
+    params = kit.params
+    out = {}
+    pieces = np.array([kit.events[t].piece for t in strokes.types], dtype=str)
+    for pname, pedal in kit.spec.pedals.items():
+        if pedal.foot != limb or kit.pieces[pedal.piece].kind != "kick":
+            continue
+        on = pieces == pedal.piece
+        n = int(on.sum())
+        mine = Strokes(strokes.times[on], strokes.types[on], strokes.velocity[on], strokes.el[on],
+                       np.zeros((n, 1, 3)), np.ones((n, 1, 3)))
+        track = build_track(mine, _ONE1, params.delta, params.a, {0: (1.0,), 1: (1.0,)}, lift_travel=False)
+        out[pname] = track.sample_frame_last(times)[0, 0]
+    return out
+
+
+def _head_and_nod(angles: np.ndarray, played: _Played, perf: Performance, lib: PoseLibrary,
+                  times: np.ndarray) -> None:
+    """The head follows the hands' pieces; the neck nods on the beat (into ``angles`` (J, 3, T))."""
+    sk = lib.skeleton
+    hand_idx = [i for i in range(len(played.limbs))
+                if played.limbs[i] in ("L", "R") and played.type_list[i] in lib.head]
     if hand_idx:
-        poses = np.stack([lib.head[ev_types[i]] for i in hand_idx])
+        poses = np.stack([lib.head[played.type_list[i]] for i in hand_idx])
         rest = np.stack([lib.base[sk.index("neck")], lib.base[sk.index("head")]])
-        hn = head_follow(ev_times[hand_idx], poses, rest, times)
+        hn = head_follow(played.times[hand_idx], poses, rest, times)
         angles[[sk.index("neck"), sk.index("head")]] = hn.transpose(1, 2, 0)
         neck_pitch = hn[:, 0, 0]
     else:
         neck_pitch = lib.base[sk.index("neck"), 0]
     angles[sk.index("neck"), 0] = neck_pitch + beat_nod(perf.beats, perf.beat_strength, times)
-
-    joint_world = forward_kinematics(sk.parents, sk.offsets, angles.transpose(2, 0, 1), dtype=np.float32)
-
-    # -- pedals follow the feet ------------------------------------------------------------------------
-    for pname, pedal in kit.spec.pedals.items():
-        h = pedal_h.get(pname)
-        b = pedal_level(h, frac) if h is not None else np.ones(T)
-        m = rest_parts[f"footboard.{pname}"]
-        ang = FOOTBOARD_DOWN_DEG + (FOOTBOARD_UP_DEG - FOOTBOARD_DOWN_DEG) * b
-        moving[f"footboard.{pname}"] = _swung(_rigid(np.eye(3), m[:3, 3]), ang)
-        if f"beater.{pname}" in rest_parts:
-            contact = kit.beater_contact_angle()
-            moving[f"beater.{pname}"] = _swung(_rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
-                                               contact + (BEATER_REST_DEG - contact) * b)
-    part_world = np.empty((T, len(part_names), 4, 4), dtype=np.float32)
-    for i, name in enumerate(part_names[:len(rest_parts)]):
-        moving[name].entries(out=part_world[:, i].reshape(T, 16))
-    for side in ("L", "R"):
-        part_world[:, part_names.index(f"stick.{side}")] = joint_world[:, sk.index(f"grip.{side}")]
-
-    # -- sites --------------------------------------------------------------------------------------------
-    p = sk.proportions
-    beaters = {pname: "R" if pedal.foot == "RF" else "L" for pname, pedal in kit.spec.pedals.items()
-               if f"beater.{pname}" in moving}
-    site_names = sorted({*(f"{s}.{side}" for s in ("stick_tip", "foot") for side in ("L", "R")),
-                         *(f"beater.{side}" for side in beaters.values()), *(f"hit.{t}" for t in sites_def)})
-    site_of = {name: i for i, name in enumerate(site_names)}
-    site_world = np.empty((T, len(site_names), 3), dtype=np.float32)
-    tip = np.zeros((16, 3), dtype=np.float32)    # a grip's 16 entries → its stick tip: origin − stick_tip · Y axis
-    tip[[3, 7, 11], [0, 1, 2]] = 1.0
-    tip[[1, 5, 9], [0, 1, 2]] = -p.stick_tip
-    for side in ("L", "R"):
-        grip = joint_world[:, sk.index(f"grip.{side}")].reshape(T, 16)
-        np.matmul(grip, tip, out=site_world[:, site_of[f"stick_tip.{side}"]])
-        site_world[:, site_of[f"foot.{side}"]] = joint_world[:, sk.index(f"toe.{side}"), :3, 3]
-    for pname, side in beaters.items():   # the face of the beater's head: BEATER_RADIUS to -Z of its centre
-        moving[f"beater.{pname}"].point(np.array([0.0, BEATER_LENGTH, 0.0]), site_world[:, site_of[f"beater.{side}"]],
-                                        shift=(0.0, 0.0, -BEATER_RADIUS))
-    for t, (name, local) in sites_def.items():
-        if name is None:
-            site_world[:, site_of[f"hit.{t}"]] = local
-        else:
-            moving[name].point(local, out=site_world[:, site_of[f"hit.{t}"]])
-
-    return Motion(
-        frame_times=times,
-        joint_names=np.array(sk.names),
-        joint_world=joint_world,
-        part_names=np.array(part_names),
-        part_world=part_world,
-        site_names=np.array(site_names),
-        site_world=site_world,
-        events=_event_table(perf),
-    )
 
 
 def _event_table(perf: Performance) -> np.ndarray:
@@ -281,56 +245,6 @@ def _event_table(perf: Performance) -> np.ndarray:
     events["limb"] = perf.limbs
     events["velocity"] = [e.velocity01 for e in perf.events]
     return events
-
-
-@dataclass(frozen=True)
-class _Linear:
-    """A part's world transforms over T frames, linear in a few values per frame:
-    ``M(t) = K[0] + sum_b v[t, b] K[b + 1]``, i.e. ``[1, v[t]] @ K`` — one matrix product writes every frame.
-
-    K : (B + 1, 4, 4) transforms (metres); V : (T, B + 1) float32, [1, v_1 … v_B] per frame
-    """
-
-    K: np.ndarray
-    V: np.ndarray
-
-    def entries(self, out: np.ndarray) -> None:
-        """The transforms' 16 entries (row-major) per frame into ``out`` (T, 16) float32 (rows may be strided)."""
-        np.matmul(self.V, self.K.reshape(len(self.K), 16).astype(np.float32), out=out)
-
-    def point(self, local: np.ndarray, out: np.ndarray, shift=(0.0, 0.0, 0.0)) -> None:
-        """Where a point (3,) fixed in the part lies (plus a world ``shift``), into ``out`` (T, 3) float32."""
-        k = self.K[:, :3, :3] @ local + self.K[:, :3, 3]
-        k[0] += shift
-        np.matmul(self.V, k.astype(np.float32), out=out)
-
-
-def _values(*rows: np.ndarray) -> np.ndarray:
-    """(T, B + 1) float32 [1, rows…] from B rows (T,)."""
-    V = np.empty((len(rows[0]), len(rows) + 1), dtype=np.float32)
-    V[:, 0] = 1.0
-    for b, row in enumerate(rows, start=1):
-        V[:, b] = row
-    return V
-
-
-def _swung(rest: np.ndarray, deg: np.ndarray) -> _Linear:
-    """``rest @ Rx(deg)``: a (4, 4) rest transform turned (T,) degrees about its local +X."""
-    rad = np.radians(deg)
-    K = np.zeros((3, 4, 4))
-    K[0] = rest
-    K[0, :3, 1:3] = 0.0
-    K[1, :3, 1], K[1, :3, 2] = rest[:3, 1], rest[:3, 2]      # × cos
-    K[2, :3, 1], K[2, :3, 2] = rest[:3, 2], -rest[:3, 1]     # × sin
-    return _Linear(K, _values(np.cos(rad), np.sin(rad)))
-
-
-def _lifted(rest: np.ndarray, lift: np.ndarray) -> _Linear:
-    """A (4, 4) rest transform moved (T,) metres along its local +Y."""
-    K = np.zeros((2, 4, 4))
-    K[0] = rest
-    K[1, :3, 3] = rest[:3, 1]
-    return _Linear(K, _values(lift))
 
 
 _ONE1 = np.ones((1, 3))
@@ -391,7 +305,10 @@ def _foot_level_track(perf: Performance, kit: Kit, limb: str | None, frac: float
         cc_t, cc_v = perf.hihat_pedal[:, 0], perf.hihat_pedal[:, 1]
         ev_t = np.sort(np.array([k[0] for k in event_keys])) if event_keys else np.zeros(0)
         if len(ev_t):  # CC4 shapes the pedal only away from the hi-hat strokes, which decide it there
-            k = np.clip(np.searchsorted(ev_t, cc_t), 1, len(ev_t) - 1) if len(ev_t) > 1 else np.zeros(len(cc_t), int)
+            if len(ev_t) > 1:
+                k = np.clip(np.searchsorted(ev_t, cc_t), 1, len(ev_t) - 1)
+            else:
+                k = np.zeros(len(cc_t), int)
             near = np.minimum(np.abs(ev_t[k] - cc_t), np.abs(ev_t[np.maximum(k - 1, 0)] - cc_t))
             keep = near > 0.06
             cc_t, cc_v = cc_t[keep], cc_v[keep]
