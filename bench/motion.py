@@ -60,10 +60,10 @@ def main() -> int:
     t_mido, t_engine = interleaved(lambda: mido.MidiFile(path), engine, ROUNDS)
     reading = read_performance(path, kit, "optimal")
     n = len(frame_times(reading.performance.duration_s, 60.0))
-    print(f"file: {path.name} ({reading.performance.duration_s:.1f} s, {len(reading.performance.events)} events,"
-          f" {n} frames at 60 fps)")
-    print(f"mido parse: {t_mido * 1000:.1f} ms   motion: {t_engine * 1000:.1f} ms   ratio {t_engine / t_mido:.2f}x"
-          f" (target <= 2x)")
+    print(f"file: {path.name} ({reading.performance.duration_s:.1f} s,"
+          f" {len(reading.performance.events)} events, {n} frames at 60 fps)")
+    print(f"mido parse: {t_mido * 1000:.1f} ms   motion: {t_engine * 1000:.1f} ms"
+          f"   ratio {t_engine / t_mido:.2f}x (target <= 2x)")
     times = frame_times(reading.performance.duration_s, 60.0)
     stages = [
         ("read MIDI", lambda: read_midi(path, kit.note_map, td11_overrides=kit.td11)),

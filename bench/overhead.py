@@ -100,13 +100,14 @@ def _sum(rows: list[dict], key: str, n: int | None = None) -> float:
     return sum(r[key] for r in rows[:n])
 
 
-def cli_pass(frames: range, config: str, overrides: list[str], workers: int | None, tmp: Path) -> tuple[float, float]:
+def cli_pass(frames: range, config: str, overrides: list[str], workers: int | None,
+             tmp: Path) -> tuple[float, float]:
     """(wall, CPU seconds of it and its children) of `mvrender render` in a fresh process."""
     import resource
 
     out = tmp / f"o{time.monotonic_ns()}.mp4"
-    cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "--audio", str(DEMO_WAV), "-o", str(out),
-           "--frames", f"{frames.start}:{frames.stop}", "--config", config, "--quiet",
+    cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "--audio", str(DEMO_WAV),
+           "-o", str(out), "--frames", f"{frames.start}:{frames.stop}", "--config", config, "--quiet",
            "--work-dir", str(tmp / f"w{time.monotonic_ns()}")]
     for o in overrides:
         cmd += ["--set", o]
@@ -126,16 +127,16 @@ def scenario(name: str, n: int, overrides: list[str], config: str, start: int, r
              workers: int | None = None) -> dict:
     """Bare frames 2n in one process; `mvrender render` of n and of 2n frames (so the fixed start-up can be
     told from the cost per frame). Best of ``rounds`` for every measurement (interference only adds)."""
-    from mvrender.video.executors import default_local_workers
     from mvrender.pipeline import Request, plan_render
+    from mvrender.video.executors import default_local_workers
 
     workers = workers or default_local_workers()[0]  # what a long job gets on this machine
     half, full = range(start, start + n), range(start, start + 2 * n)
     bares, cli_n, cli_2n = [], [], []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, config=config, overrides=overrides, force=True,
-                           output=tmp / "unused.mp4"))
+        plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, config=config, overrides=overrides,
+                           force=True, output=tmp / "unused.mp4"))
         for _ in range(rounds):
             bares.append(bare_pass(plan.job, full))
             cli_n.append(cli_pass(half, config, overrides, workers, tmp))
@@ -147,13 +148,15 @@ def scenario(name: str, n: int, overrides: list[str], config: str, start: int, r
     cpu2 = min(c for _, c in cli_2n)
     print(f"\n{name}: --config {config} " + " ".join(f"--set {o}" for o in overrides)
           + f"; frames {full.start}:{full.stop} (and the first {n})")
-    print(f"  bare mi.render          {b2:7.2f} s ({b2 / (2 * n) * 1000:.0f} ms/frame), {best('render_cpu'):.2f} s CPU"
-          "   [passes: " + ", ".join(f"{_sum(b, 'render'):.2f}" for b in bares) + "]")
-    print(f"  whole frames in-process {f2:7.2f} s: + scene updates {best('update') / (2 * n) * 1000:.0f} ms/frame, "
+    print(f"  bare mi.render          {b2:7.2f} s ({b2 / (2 * n) * 1000:.0f} ms/frame), "
+          f"{best('render_cpu'):.2f} s CPU   [passes: "
+          + ", ".join(f"{_sum(b, 'render'):.2f}" for b in bares) + "]")
+    print(f"  whole frames in-process {f2:7.2f} s: + scene updates "
+          f"{best('update') / (2 * n) * 1000:.0f} ms/frame, "
           f"+ denoise & tonemap {best('post') / (2 * n) * 1000:.0f} ms/frame")
     print(f"  mvrender render --workers {workers}: {w1:.2f} s for {n} frames, {w2:.2f} s for {2 * n} "
-          f"({cpu2:.2f} s CPU)   [runs: " + ", ".join(f"{a:.2f}/{b:.2f}" for (a, _), (b, _) in zip(cli_n, cli_2n))
-          + "]")
+          f"({cpu2:.2f} s CPU)   [runs: "
+          + ", ".join(f"{a:.2f}/{b:.2f}" for (a, _), (b, _) in zip(cli_n, cli_2n)) + "]")
     per_frame = (w2 - w1) / n
     fixed = w1 - n * per_frame
     out = {"name": name, "ratio": w2 / b2, "marginal": (w2 - w1) / (b2 - b1), "runner": w2 / f2,
@@ -167,8 +170,8 @@ def scenario(name: str, n: int, overrides: list[str], config: str, start: int, r
 def main() -> int:
     warnings.simplefilter("ignore")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--frames", type=int, default=None, help="n: the runs render n and 2n frames (default: each "
-                    "scenario's)")
+    ap.add_argument("--frames", type=int, default=None,
+                    help="n: the runs render n and 2n frames (default: each scenario's)")
     ap.add_argument("--start", type=int, default=48, help="first song frame (default 48)")
     ap.add_argument("--config", default="preview", help="for --set runs (default preview)")
     ap.add_argument("--set", dest="overrides", action="append", default=None, metavar="KEY=VALUE",
@@ -183,12 +186,13 @@ def main() -> int:
 
     print(f"mvrender overhead benchmark: {os.cpu_count()} CPUs; target ratio <= 1.05")
     chosen = args.scenario or DEFAULT_SCENARIOS
-    runs = [(args.name, args.frames or 24, args.config, args.overrides, None)] if args.overrides is not None else \
-        [(n, args.frames or f, c, o, w) for k, (n, f, c, o, w) in enumerate(SCENARIOS, 1) if k in chosen]
+    runs = ([(args.name, args.frames or 24, args.config, args.overrides, None)] if args.overrides is not None
+            else [(n, args.frames or f, c, o, w) for k, (n, f, c, o, w) in enumerate(SCENARIOS, 1)
+                  if k in chosen])
     results = [scenario(n, f, o, c, args.start, args.rounds, w) for n, f, c, o, w in runs]
-    print("\nsummary: wall of `mvrender render` / sum of bare mi.render (target <= 1.05): for the run, and per added"
-          " frame (start-up excluded: what a long job tends to); then the same against whole frames rendered in"
-          " one process (what the job runner itself adds)")
+    print("\nsummary: wall of `mvrender render` / sum of bare mi.render (target <= 1.05): for the run, and"
+          " per added frame (start-up excluded: what a long job tends to); then the same against whole"
+          " frames rendered in one process (what the job runner itself adds)")
     for r in results:
         print(f"  {r['ratio']:6.3f} run, {r['marginal']:6.3f} per frame | runner {r['runner']:.3f} run, "
               f"{r['runner_marginal']:.3f} per frame | start-up {r['fixed']:.1f} s   {r['name']}")

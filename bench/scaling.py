@@ -47,8 +47,9 @@ class Timed:
 def run(label: str, make, plan, frames: range, tmp: Path) -> dict:
     from mvrender.video.jobs import JobSpec, run_job
 
-    spec = JobSpec(name=label, output=tmp / f"{len(os.listdir(tmp))}.mp4", work_dir=tmp / f"w{len(os.listdir(tmp))}",
-                   frames=frames, inputs=dict(plan.spec.inputs), quiet=True)
+    spec = JobSpec(name=label, output=tmp / f"{len(os.listdir(tmp))}.mp4",
+                   work_dir=tmp / f"w{len(os.listdir(tmp))}", frames=frames,
+                   inputs=dict(plan.spec.inputs), quiet=True)
     ex = Timed(make())
     t0 = time.perf_counter()
     run_job(spec, plan.job, ex, audio_path=DEMO_WAV, audio_offset_s=0.0, crf=plan.job.cfg.output.crf,
@@ -72,16 +73,16 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=2, help="interleaved repeats; the best of each (default 2)")
     args = ap.parse_args()
 
-    from mvrender.video.executors import LocalExecutor, RayExecutor, local_ray_env
     from mvrender.pipeline import Request, plan_render
+    from mvrender.video.executors import LocalExecutor, RayExecutor, local_ray_env
 
     cores = len(os.sched_getaffinity(0))
     frames = range(args.start, args.start + args.frames)
     results = []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, config=args.config, overrides=args.overrides,
-                           force=True, output=tmp / "unused.mp4"))
+        plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, config=args.config,
+                           overrides=args.overrides, force=True, output=tmp / "unused.mp4"))
         cfg = plan.job.cfg.render
         print(f"mvrender scaling benchmark: {cores} cores; {len(frames)} frames of the demo at {cfg.width}x"
               f"{cfg.height}, {cfg.spp} spp, {cfg.subframes} sub-frame(s), denoise {cfg.denoise}")
@@ -122,8 +123,8 @@ def main() -> int:
     base = results[0]
     print("\nbest of each, frames per minute (steady / overall), and relative to 1 local worker:")
     for r in results:
-        print(f"  {r['label']:32s} {r['steady']:6.1f} / {r['overall']:6.1f}    {r['steady'] / base['steady']:5.2f}x / "
-              f"{r['overall'] / base['overall']:5.2f}x")
+        print(f"  {r['label']:32s} {r['steady']:6.1f} / {r['overall']:6.1f}    "
+              f"{r['steady'] / base['steady']:5.2f}x / {r['overall'] / base['overall']:5.2f}x")
     return 0
 
 

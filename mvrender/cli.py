@@ -11,7 +11,6 @@ from pathlib import Path
 from mvrender.errors import MvrenderError
 
 
-
 def _frames_arg(text: str) -> tuple[int, int | None]:
     try:
         a, _, b = text.partition(":")

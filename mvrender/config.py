@@ -19,9 +19,8 @@ from typing import Any, Literal
 import pydantic
 
 from mvrender.errors import ConfigError
-from mvrender.tomlio import Frozen, read_toml, validate
 from mvrender.resources import data_dir
-
+from mvrender.tomlio import Frozen, read_toml, validate
 
 Vec3 = tuple[float, float, float]
 RigName = Literal["front", "three-quarter", "overhead", "kick-cam", "hihat-close", "orbit", "handheld"]

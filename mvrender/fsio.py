@@ -24,7 +24,8 @@ def temp_path_for(target: Path, suffix: str | None = None) -> Path:
 
 
 @contextmanager
-def atomic_path(target: str | os.PathLike, suffix: str | None = None, *, mkdir: bool = True) -> Iterator[Path]:
+def atomic_path(target: str | os.PathLike, suffix: str | None = None, *,
+                mkdir: bool = True) -> Iterator[Path]:
     """Write to the yielded temporary path; it replaces ``target`` when the block ends without an error,
     and is deleted when it raises (``target`` is then untouched)."""
     target = Path(target)

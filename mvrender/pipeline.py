@@ -216,7 +216,8 @@ def plan_render(req: Request) -> RenderPlan:
     start, stop = req.frames if req.frames is not None else (0, None)
     stop = len(times) if stop is None else min(stop, len(times))
     if start >= stop:
-        raise MvrenderError(f"frames {start}:{stop} are outside the song's {len(times)} frames", field="--frames")
+        raise MvrenderError(f"frames {start}:{stop} are outside the song's {len(times)} frames",
+                            field="--frames")
     executor = make_executor(req.executor)
     # The Motion of the whole song (it is cheap): Motion frame i is song frame i, so a frame's pixels
     # (and its sampler seed) do not depend on which stretch of the song a run renders.
@@ -267,7 +268,8 @@ def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Pat
     from mvrender.resources import data_dir
     from mvrender.video.jobs import JobSpec, array_hash, file_hash, text_hash
 
-    stage_file = Path(cfg.stage) if Path(cfg.stage).suffix == ".toml" else data_dir("scenes") / f"{cfg.stage}.toml"
+    stage_file = (Path(cfg.stage) if Path(cfg.stage).suffix == ".toml"
+                  else data_dir("scenes") / f"{cfg.stage}.toml")
     poses_file = library_file(song.kit, song.profile)   # the file the library was loaded from or saved to
     audio = req.audio
     return JobSpec(
@@ -281,7 +283,8 @@ def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Pat
                 # what is played (the note map and the limb assignment included); not the song's length
                 "events": array_hash(motion.events)},
         # the audio and the encoder settings do not change a frame: they are recorded, not compared
-        recorded={"audio": file_hash(audio) if audio is not None else ("none" if req.no_audio else "synthesised"),
+        recorded={"audio": (file_hash(audio) if audio is not None
+                            else ("none" if req.no_audio else "synthesised")),
                   "audio_offset": repr(req.audio_offset), "output": text_hash(cfg.output.model_dump_json())})
 
 
@@ -358,5 +361,5 @@ def demo_request(*, config: str = "preview", overrides=(), output: Path = Path("
     midi, wav = data_dir("demo") / "demo.mid", data_dir("demo") / "demo.wav"
     if not (midi.exists() and wav.exists()):
         midi, wav = make_demo_assets(generated_dir("demo"))
-    return Request(midi=midi, audio=wav, kit="rock", hands="optimal", config=config, overrides=tuple(overrides),
-                   output=Path(output), force=True, quiet=quiet)
+    return Request(midi=midi, audio=wav, kit="rock", hands="optimal", config=config,
+                   overrides=tuple(overrides), output=Path(output), force=True, quiet=quiet)

@@ -27,14 +27,15 @@ def _modules(folder: str) -> list[Path]:
 
 @pytest.mark.parametrize("path", _modules("animation"), ids=lambda p: p.name)
 def test_animation_imports_no_later_stage(path):
-    bad = [m for m, _ in _imports(path) if m.startswith(("mvrender.scene", "mvrender.video", "mvrender.pipeline",
-                                                          "mvrender.cli"))]
+    bad = [m for m, _ in _imports(path)
+           if m.startswith(("mvrender.scene", "mvrender.video", "mvrender.pipeline", "mvrender.cli"))]
     assert not bad, f"{path.name} imports {bad}"
 
 
 @pytest.mark.parametrize("path", _modules("scene"), ids=lambda p: p.name)
 def test_scene_imports_neither_video_nor_the_pipeline(path):
-    bad = [m for m, _ in _imports(path) if m.startswith(("mvrender.video", "mvrender.pipeline", "mvrender.cli"))]
+    bad = [m for m, _ in _imports(path)
+           if m.startswith(("mvrender.video", "mvrender.pipeline", "mvrender.cli"))]
     assert not bad, f"{path.name} imports {bad}"
 
 

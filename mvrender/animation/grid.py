@@ -73,7 +73,8 @@ class SongGrid:
         idx = np.arange(len(marks), dtype=np.float64)
         out = np.interp(pos, idx, marks)
         out = np.where(pos < 0, marks[0] + pos * (marks[1] - marks[0]), out)
-        return np.where(pos > len(marks) - 1, marks[-1] + (pos - len(marks) + 1) * (marks[-1] - marks[-2]), out)
+        return np.where(pos > len(marks) - 1,
+                        marks[-1] + (pos - len(marks) + 1) * (marks[-1] - marks[-2]), out)
 
     def time_of(self, bar: float, beat: float = 1.0) -> float:
         """Seconds at 1-based ``bar`` (may be fractional) and 1-based ``beat`` within it."""
@@ -82,7 +83,8 @@ class SongGrid:
 
     def bar_length(self, t: float) -> float:
         b = float(self.bar_position(t))
-        return float(self._time(self.downbeats, math.floor(b) + 1) - self._time(self.downbeats, math.floor(b)))
+        return float(self._time(self.downbeats, math.floor(b) + 1)
+                     - self._time(self.downbeats, math.floor(b)))
 
     def beat_length(self, t: float) -> float:
         b = float(self.beat_position(t))

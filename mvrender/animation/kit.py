@@ -19,9 +19,8 @@ import numpy as np
 import pydantic
 
 from mvrender.errors import KitError
-from mvrender.tomlio import Frozen, read_toml, validate
 from mvrender.resources import data_dir
-
+from mvrender.tomlio import Frozen, read_toml, validate
 
 PieceKind = Literal["kick", "snare", "tom", "floortom", "hihat", "cymbal", "cowbell"]
 Zone = Literal["centre", "rim", "bell", "bow", "edge"]
@@ -346,7 +345,8 @@ class Kit:
 
     def cymbal_params(self, piece: str) -> tuple[float, float, float]:
         pc, pr = self.pieces[piece], self.params
-        return (pc.eta or pr.eta, pc.alpha_max if pc.alpha_max is not None else pr.alpha_max, pc.beta or pr.beta)
+        return (pc.eta or pr.eta, pc.alpha_max if pc.alpha_max is not None else pr.alpha_max,
+                pc.beta or pr.beta)
 
     def swinging_pieces(self) -> list[str]:
         return [n for n, p in self.pieces.items() if p.kind in ("cymbal",)]

@@ -22,8 +22,14 @@ import numpy as np
 import tomli_w
 
 from mvrender.animation.kit import Kit
-from mvrender.animation.poses import (STROKE_HEIGHT, Pose, PoseLibrary, assemble_library, chain_of,
-                                      solve_library)
+from mvrender.animation.poses import (
+    STROKE_HEIGHT,
+    Pose,
+    PoseLibrary,
+    assemble_library,
+    chain_of,
+    solve_library,
+)
 from mvrender.animation.skeleton import Proportions
 from mvrender.errors import KitError
 from mvrender.fsio import write_text_atomic
@@ -92,7 +98,8 @@ def _dump(doc: dict) -> str:
             lines.append(f'\n[{section}."{key}"]')
             for name, value in entry.items():
                 if isinstance(value, list):
-                    value = "[" + ", ".join(f"{x:.5f}".rstrip("0").rstrip(".") if x else "0.0" for x in value) + "]"
+                    value = "[" + ", ".join(f"{x:.5f}".rstrip("0").rstrip(".") if x else "0.0"
+                                            for x in value) + "]"
                 else:
                     value = tomli_w.dumps({"v": value})[4:].strip()
                 lines.append(f'"{name}" = {value}' if "." in name else f"{name} = {value}")
@@ -139,7 +146,8 @@ def load_library(kit: Kit, path: Path, key: str, proportions: Proportions | None
                 angles = np.array([entry[j] for j in chain_of(limb)], dtype=np.float64)
                 table[(limb, t)] = Pose(angles=angles, error=entry["error_mm"] / 1000.0,
                                         edited=entry.get("solved") == "edited")
-        head = {t: np.array([entry["neck"], entry["head"]], dtype=np.float64) for t, entry in doc["head"].items()}
+        head = {t: np.array([entry["neck"], entry["head"]], dtype=np.float64)
+                for t, entry in doc["head"].items()}
     except (KeyError, ValueError, TypeError):
         return None
     return assemble_library(kit, proportions, grips, tables["down"], tables["up"], head)
@@ -156,7 +164,8 @@ def library_file(kit: Kit, profile=None, directory: Path | None = None) -> Path 
     return None
 
 
-def pose_library(kit: Kit, profile=None, directory: Path | None = None, *, resolve: bool = False) -> PoseLibrary:
+def pose_library(kit: Kit, profile=None, directory: Path | None = None, *,
+                 resolve: bool = False) -> PoseLibrary:
     """The pose library for (kit, profile): loaded from its file, or solved (keeping hand edits) and saved.
 
     profile: a Profile (see profile.py), or None for the default body, matched grip, default stroke height.

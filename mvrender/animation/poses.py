@@ -114,7 +114,8 @@ class _ArmChain:
         """The hand's key points (3, 4, M), metres, written to ``out``: elbow, wrist, grip and stick tip (the
         spans between them hold its sample points, SPAN_FROM/TO/AT), for chain angles (3, 4, M): half the
         angles (rx, rz, ry) of each chain joint, radians, poses last. Each product is a vector operation
-        over the poses, in equal blocks of up to POINT_BLOCK poses, whose larger arrays live in ``scratch``."""
+        over the poses, in equal blocks of up to POINT_BLOCK poses, whose larger arrays live in
+        ``scratch``."""
         n = half.shape[-1]
         size = -(-n // -(-n // POINT_BLOCK)) if n else 0
         for a in range(0, n, size):
@@ -208,7 +209,8 @@ class Solver:
         hip = world[..., self.sk.index(f"hip.{side}"), :3, 3]
         knee = world[..., self.sk.index(f"knee.{side}"), :3, 3]
         ankle = world[..., self.sk.index(f"ankle.{side}"), :3, 3]
-        pts = np.stack([hip + (knee - hip) * 0.7, knee, knee + (ankle - knee) * 0.4, knee + (ankle - knee) * 0.8], -2)
+        pts = np.stack([hip + (knee - hip) * 0.7, knee, knee + (ankle - knee) * 0.4,
+                        knee + (ankle - knee) * 0.8], -2)
         return pts, np.array([0.06, 0.055, 0.045, 0.04]), np.zeros(4, dtype=bool)
 
     def _hand_samples(self, elbow: np.ndarray, wrist: np.ndarray, grip: np.ndarray):
@@ -221,7 +223,8 @@ class Solver:
         may_touch = np.array([False] * 8 + [True] * 3)   # the stick's front part meets its piece
         return pts, HAND_RADII.copy(), may_touch
 
-    def sinks(self, limb: str, chain_angles: np.ndarray, target_pieces: np.ndarray, depth: float) -> np.ndarray:
+    def sinks(self, limb: str, chain_angles: np.ndarray, target_pieces: np.ndarray,
+              depth: float) -> np.ndarray:
         """Which hand poses sink a sample point more than ``depth`` metres into what they must clear.
 
         chain_angles  : (N, C, 3) degrees of the hand's chain (the rest of the body at the base pose)
@@ -256,7 +259,8 @@ class Solver:
         n_checks, g = len(ease), SINK_GROUP
         target = np.repeat(self._targets(target_pieces), n_checks)
         if n_checks % g or n_paths == 0:
-            poses = start[:, None] + (end - start)[:, None] * ease[:, None, None] + lift[:, None] * bump[:, None, None]
+            poses = (start[:, None] + (end - start)[:, None] * ease[:, None, None]
+                     + lift[:, None] * bump[:, None, None])
             return self.sinks(limb, poses.reshape(-1, n_joints, 3), target, depth).reshape(n_paths, n_checks)
         # check b·g + i of path s is pose i of group G = b·S + s, at [..., i, b, s]: the paths last
         blocks = n_checks // g
@@ -303,7 +307,8 @@ class Solver:
         # boxes of the key points it lies between bound
         grouped = keys.reshape(3, 4, g, m)
         key_lo, key_hi = grouped.min(axis=2), grouped.max(axis=2)          # (3, 4, m)
-        lo = key_lo[:, SPAN_FROM] + (key_lo[:, SPAN_TO] - key_lo[:, SPAN_FROM]) * SPAN_AT[:, None]   # (3, P, m)
+        # lo, hi: (3, P, m)
+        lo = key_lo[:, SPAN_FROM] + (key_lo[:, SPAN_TO] - key_lo[:, SPAN_FROM]) * SPAN_AT[:, None]
         hi = key_hi[:, SPAN_FROM] + (key_hi[:, SPAN_TO] - key_hi[:, SPAN_FROM]) * SPAN_AT[:, None]
         centres = (0.5 * (lo + hi)).reshape(3, -1)                           # (3, P·m)
         spread = 0.5 * np.sqrt(np.einsum("jpm,jpm->pm", hi - lo, hi - lo)).ravel()   # (P·m,) metres
@@ -315,25 +320,28 @@ class Solver:
         owned = (obstacle >= len(obs.cyl_piece)) | (k >= FIRST_STICK_POINT)
         piece = piece_of.take(obstacle)
         mine = owned & (piece == target.min(axis=1).take(grp)) & (piece == target.max(axis=1).take(grp))
-        group, obstacle, owned, k, grp = (x[~mine] for x in (group, obstacle, owned, k, grp))   # all poses' own
+        # less the pairs that are all poses' own
+        group, obstacle, owned, k, grp = (x[~mine] for x in (group, obstacle, owned, k, grp))
         d = obs.pair_distances(centres.take(group, axis=1).T, obstacle)
         lipschitz = obs.lipschitz.take(obstacle)
         keep = (d - lipschitz * spread.take(group) < reach.take(k) + NEAR_MARGIN).nonzero()[0]
         # the pairs of each group left, point by point, but those whose distance from the centre leaves
         # them clear by the same bound
         grp = grp.take(keep)
-        slot = (grp[:, None] * g + i).ravel()                                # [G, i] of each pair's pose
-        column = (i * m + grp[:, None]).ravel()                              # and its column in a key point's row
+        slot = (grp[:, None] * g + i).ravel()    # [G, i] of each pair's pose
+        column = (i * m + grp[:, None]).ravel()  # and its column in a key point's row
         group, obstacle, d, lipschitz, owned, k = (x.take(keep).repeat(g)
                                                    for x in (group, obstacle, d, lipschitz, owned, k))
         keys = keys.reshape(3, -1)
         start = keys.take(SPAN_FROM.take(k) * (g * m) + column, axis=1)
-        at = (keys.take(SPAN_TO.take(k) * (g * m) + column, axis=1) - start) * SPAN_AT.take(k) + start   # (3, pairs)
+        # at: (3, pairs)
+        at = (keys.take(SPAN_TO.take(k) * (g * m) + column, axis=1) - start) * SPAN_AT.take(k) + start
         off = at - centres.take(group, axis=1)
         own = piece_of.take(obstacle) == target.take(slot)
         pose = pose.take(slot)
         left = ((pose < n) & ~(own & owned)
-                & (d - lipschitz * np.sqrt(np.einsum("jn,jn->n", off, off)) < reach.take(k) + NEAR_MARGIN)).nonzero()[0]
+                & (d - lipschitz * np.sqrt(np.einsum("jn,jn->n", off, off))
+                   < reach.take(k) + NEAR_MARGIN)).nonzero()[0]
         d = obs.pair_distances(at.take(left, axis=1).T, obstacle.take(left))
         out = np.zeros(n, dtype=bool)
         out[pose.take(left)[limit.take(k.take(left)) - d > depth]] = True
@@ -347,7 +355,8 @@ class Solver:
 
     @cached_property
     def _piece_codes(self) -> tuple[list[str], np.ndarray]:
-        """The obstacles' piece names, sorted, and the code (index in them) of each obstacle's piece (C+K,)."""
+        """The obstacles' piece names, sorted, and the code (index in them) of each obstacle's piece
+        (C+K,)."""
         obs = self.obstacles
         names = sorted(set(obs.cyl_piece + obs.cap_piece))
         code = {name: i for i, name in enumerate(names)}
@@ -359,10 +368,12 @@ class Solver:
             sk = self.sk
             joints = [sk.index(n) for n in chain_of(limb)] + [sk.index(f"grip.{limb}")]
             assert all(self.parents[b] == a for a, b in zip(joints, joints[1:]))
-            parent = forward_kinematics(self.parents, self.offsets, self.base[None])[0][self.parents[joints[0]]]
-            self._arms[limb] = _ArmChain(parent[:3, :3], parent[:3, 3] + parent[:3, :3] @ self.offsets[joints[0]],
-                                         self.offsets[joints[1:]], euler_matrices(self.base[joints[-1]])[:, 1],
-                                         self.p.stick_tip)
+            parent = forward_kinematics(self.parents, self.offsets,
+                                        self.base[None])[0][self.parents[joints[0]]]
+            self._arms[limb] = _ArmChain(parent[:3, :3],
+                                         parent[:3, 3] + parent[:3, :3] @ self.offsets[joints[0]],
+                                         self.offsets[joints[1:]],
+                                         euler_matrices(self.base[joints[-1]])[:, 1], self.p.stick_tip)
         return self._arms[limb]
 
     def penetration(self, limb: str, world: np.ndarray, target_piece) -> np.ndarray:
@@ -376,7 +387,8 @@ class Solver:
         single = world.ndim == 3
         world = world[None] if single else world
         n = world.shape[0]
-        targets = np.array([target_piece] * n if isinstance(target_piece, str) else list(target_piece), dtype=object)
+        targets = np.array([target_piece] * n if isinstance(target_piece, str) else list(target_piece),
+                           dtype=object)
         pts, radii, may_touch = self.samples(limb, world)            # (N, P, 3)
         P = pts.shape[1]
         d_cyl, d_cap = self.obstacles.distances(pts.reshape(-1, 3))
@@ -517,7 +529,8 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
                 start = base.copy()
                 start[lib.chain_indices(limb)] = down.angles
                 up = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_UP_DEG, FOOT_LIFT),
-                                  board_dir, start, start, leg_w, dir_weight=1.0, target_piece=kit.events[t].piece)
+                                  board_dir, start, start, leg_w, dir_weight=1.0,
+                                  target_piece=kit.events[t].piece)
             lib.down[(limb, t)] = _kept(solver, keep, "down", limb, t, down, base) or down
             lib.up[(limb, t)] = _kept(solver, keep, "up", limb, t, up, base) or up
         lib.head[t] = look_at_angles(sk, base, world0, kit.hit_point(t))

@@ -27,8 +27,8 @@ import pydantic
 from mvrender.animation.kit import Kit, KitFile, Params
 from mvrender.animation.skeleton import Proportions
 from mvrender.errors import KitError
-from mvrender.tomlio import Frozen, load_model
 from mvrender.resources import data_dir
+from mvrender.tomlio import Frozen, load_model
 
 REFERENCE_HEIGHT = 1.75
 Grip = Literal["matched", "traditional"]

@@ -13,8 +13,17 @@ import numpy as np
 import trimesh
 
 from mvrender.animation.skeleton import Proportions, Skeleton
-from mvrender.scene.shapes import (MeshPart, PartCollector, capsule, clip_floor, ellipsoid, frame_from_axes,
-                                   lathe, sphere, tess)
+from mvrender.scene.shapes import (
+    MeshPart,
+    PartCollector,
+    capsule,
+    clip_floor,
+    ellipsoid,
+    frame_from_axes,
+    lathe,
+    sphere,
+    tess,
+)
 
 
 # ================================================================================================
@@ -149,7 +158,8 @@ class _Mannequin:
         palm = ellipsoid(0.55 * up + [sx * 0.006 * s, 0, 0], (0.026 * s, 0.045 * hs, 0.036 * s), nj)
         thumb = capsule([-sx * 0.010 * s, 0.040 * hs, -0.028 * s], [-sx * 0.016 * s, 0.006 * hs, -0.020 * s],
                         0.011 * s, 0.0095 * s, tess(12, d, 6, 2), 3, 0.0, 2)
-        knuckles = capsule([sx * 0.004 * s, 0.038 * hs, -0.030 * s], [sx * 0.004 * s, -0.034 * hs, -0.028 * s],
+        knuckles = capsule([sx * 0.004 * s, 0.038 * hs, -0.030 * s],
+                           [sx * 0.004 * s, -0.034 * hs, -0.028 * s],
                            0.013 * s, 0.012 * s, tess(12, d, 6, 2), 3, 0.0, 3)
         self.add(f"body.hand.{side}", self.M, grip, fist, palm, thumb, knuckles)
 

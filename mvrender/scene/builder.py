@@ -14,9 +14,9 @@ import numpy as np
 
 from mvrender.animation.kit import Kit
 from mvrender.animation.skeleton import Skeleton
-from mvrender.scene.materials import MATERIALS
 from mvrender.scene.body_meshes import body_meshes, stick_meshes
 from mvrender.scene.kit_meshes import kit_meshes
+from mvrender.scene.materials import MATERIALS
 from mvrender.scene.shapes import MeshPart, mesh_arrays
 from mvrender.scene.stage import Stage, stage_meshes
 

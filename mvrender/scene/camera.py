@@ -66,12 +66,14 @@ def rig_pose(rig: str, t: float, cam: CameraConfig, grid, own: bool = False, sin
         origin = np.array([target[0] + rad * math.cos(phi), origin[1], target[2] + rad * math.sin(phi)])
     elif rig == "handheld" and cam.handheld > 0:
         s, a = cam.handheld_speed, cam.handheld
-        origin = origin + a * np.array([_noise(t, 0.31 * s, 1), _noise(t, 0.27 * s, 2), _noise(t, 0.23 * s, 3)])
+        origin = origin + a * np.array([_noise(t, 0.31 * s, 1), _noise(t, 0.27 * s, 2),
+                                        _noise(t, 0.23 * s, 3)])
         target = target + 0.66 * a * np.array([_noise(t, 0.41 * s, 4), _noise(t, 0.37 * s, 5), 0.0])
     return origin, target, np.array(r.up, dtype=np.float64), float(fov)
 
 
-def camera_track(cam: CameraConfig, times: np.ndarray, grid=None, shots: list[tuple[str, float]] | None = None,
+def camera_track(cam: CameraConfig, times: np.ndarray, grid=None,
+                 shots: list[tuple[str, float]] | None = None,
                  focus_points: np.ndarray | None = None) -> CameraTrack:
     """The camera at ``times`` (T,) seconds.
 
@@ -129,7 +131,8 @@ def _sample_path(keys, t: float, default_fov: float):
     p = [keys[max(j - 1, 0)], keys[j], keys[j + 1], keys[min(j + 2, len(keys) - 1)]]
 
     def cr(a, b, c, d):
-        return 0.5 * ((2 * b) + (-a + c) * u + (2 * a - 5 * b + 4 * c - d) * u * u + (-a + 3 * b - 3 * c + d) * u ** 3)
+        return 0.5 * ((2 * b) + (-a + c) * u + (2 * a - 5 * b + 4 * c - d) * u * u
+                      + (-a + 3 * b - 3 * c + d) * u ** 3)
 
     return (cr(*(k[1] for k in p)), cr(*(k[2] for k in p)), float(cr(*(np.array(k[3]) for k in p))))
 

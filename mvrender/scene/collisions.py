@@ -24,7 +24,8 @@ def _piece_of(name: str) -> str:
     return name.split(".", 1)[0]
 
 
-TORSO = ("body.chest", "body.abdomen", "body.joint.chest", "body.joint.spine")   # with the ellipsoids between them
+# with the ellipsoids between them
+TORSO = ("body.chest", "body.abdomen", "body.joint.chest", "body.joint.spine")
 
 
 class PoseChecker:

@@ -37,7 +37,7 @@ def events_array(performance) -> np.ndarray:
     return out
 
 
-# -- musical moments ------------------------------------------------------------------------------------------
+# -- musical moments -----------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Fill:
     start_s: float

@@ -4,8 +4,9 @@ Every mesh comes as a :class:`MeshPart` whose vertices are in the frame named by
 
 * ``None``                 static world geometry (drums, stands, pedal frames, throne);
 * ``"part:<name>"``        a moving kit part: a key of ``kit.rest_parts()`` (``cymbal.<piece>``,
-                           ``hihat.top``, ``beater.<pedal>``, ``footboard.<pedal>``) or ``stick.L``/``stick.R``
-                           (the stick, in the frame of the ``grip.L``/``grip.R`` joint);
+                           ``hihat.top``, ``beater.<pedal>``, ``footboard.<pedal>``)
+                           or ``stick.L``/``stick.R`` (the stick, in the frame of the ``grip.L``/``grip.R``
+                           joint);
 * ``"joint:<joint>"``      rigidly follows that skeleton joint (its local frame; world-aligned at rest).
 
 Part names: ``<drum>.shell|head.batter|head.reso|hoops|hardware|badge`` (+ ``snare.wires|straps``,
@@ -13,8 +14,8 @@ Part names: ``<drum>.shell|head.batter|head.reso|hoops|hardware|badge`` (+ ``sna
 ``hihat.top|clutch|clutch.felt`` (moving), ``hihat.bottom|felt.bottom``, ``<piece>.stand`` +
 ``<piece>.stand.feet`` for everything standing on the floor (``throne`` too, plus ``throne.seat|base``),
 ``pedal.<pedal>.frame|axle`` (static), ``pedal.<pedal>.footboard|grip`` and
-``pedal.<pedal>.beater|beater.head`` (moving). The footboard's top surface is at hinge-local y = 0.029 (the ball of the foot rests
-0.03 above the hinge plane, as the pose solver expects).
+``pedal.<pedal>.beater|beater.head`` (moving). The footboard's top surface is at hinge-local y = 0.029
+(the ball of the foot rests 0.03 above the hinge plane, as the pose solver expects).
 
 Conventions follow :mod:`mvrender.animation.kit`: a drum's batter head lies exactly in the piece
 frame's y = 0 plane and a cymbal's top surface is exactly ``cymbal_top`` (the hit points lie on the
@@ -30,13 +31,39 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from mvrender.animation.kit import (BEATER_LENGTH, BEATER_RADIUS, CYMBAL_THICKNESS,
-                                    FOOTBOARD_LENGTH, FOOTBOARD_UP_DEG, ZONE_RADIUS, Kit, Piece, cymbal_top)
+from mvrender.animation.kit import (
+    BEATER_LENGTH,
+    BEATER_RADIUS,
+    CYMBAL_THICKNESS,
+    FOOTBOARD_LENGTH,
+    FOOTBOARD_UP_DEG,
+    ZONE_RADIUS,
+    Kit,
+    Piece,
+    cymbal_top,
+)
 from mvrender.errors import KitError, SceneError
 from mvrender.scene.materials import MATERIALS
-from mvrender.scene.shapes import (MeshPart, PartCollector, apply_point, box, capsule, clip_floor,
-                                   cylinder_profile, ellipsoid, frame_from_axes, lathe, matrix4, radial, rod,
-                                   rot_y_to, sphere, tess, transformed, tube)
+from mvrender.scene.shapes import (
+    MeshPart,
+    PartCollector,
+    apply_point,
+    box,
+    capsule,
+    clip_floor,
+    cylinder_profile,
+    ellipsoid,
+    frame_from_axes,
+    lathe,
+    matrix4,
+    radial,
+    rod,
+    rot_y_to,
+    sphere,
+    tess,
+    transformed,
+    tube,
+)
 
 
 # ================================================================================================
@@ -70,7 +97,8 @@ def _lug_count(pc: Piece) -> int:
     return 6 if pc.diameter < 0.33 else (8 if pc.diameter < 0.5 else 10)
 
 
-def _drum(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, head_mat: str = "head.coated") -> None:
+def _drum(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float,
+          head_mat: str = "head.coated") -> None:
     T = kit.piece_world(name)
     R = 0.5 * pc.diameter
     depth = pc.depth if pc.depth > 0.04 else max(0.08, 0.6 * R)
@@ -147,7 +175,8 @@ def _snare_side(acc: PartCollector, name: str, T: np.ndarray, R: float, depth: f
     for z in np.linspace(-0.034, 0.034, nw):
         wires.append(rod([-half, y, z], [half, y, z], 0.0007, 5))
     plates = [box((0.016, 0.002, 0.076), [sx * (half + 0.006), y, 0.0]) for sx in (-1, 1)]
-    straps = [box((R + 0.012 - half - 0.014, 0.0012, 0.03), [sx * 0.5 * (half + 0.014 + R + 0.012), y - 0.0004, 0])
+    straps = [box((R + 0.012 - half - 0.014, 0.0012, 0.03),
+                  [sx * 0.5 * (half + 0.014 + R + 0.012), y - 0.0004, 0])
               for sx in (-1, 1)]
     strainer = [box((0.014, 0.05, 0.03), [R + 0.010, -0.5 * depth, 0.0]),
                 capsule([R + 0.018, -0.5 * depth - 0.018, 0.0], [R + 0.018, -0.5 * depth + 0.03, 0.0],
@@ -218,7 +247,8 @@ def _tripod(acc: PartCollector, name: str, x: float, z: float, collar_y: float, 
     chrome, rubber = [], []
     low_y = max(0.06, 0.32 * collar_y)
     for y in (collar_y, low_y):
-        chrome.append(tube([x, y - 0.018, z], [x, y + 0.018, z], tube_r - 0.001, tube_r + 0.007, tess(20, detail, 10)))
+        chrome.append(tube([x, y - 0.018, z], [x, y + 0.018, z], tube_r - 0.001, tube_r + 0.007,
+                           tess(20, detail, 10)))
     centre = np.array([x, 0.0, z])
     chrome.append(rod([x, low_y - 0.02, z], [x, collar_y + 0.02, z], tube_r, tess(18, detail, 8)))
     for k in range(3):
@@ -244,7 +274,8 @@ def _tripod(acc: PartCollector, name: str, x: float, z: float, collar_y: float, 
     acc.add(f"{name}.stand.feet", "rubber", None, *rubber)
 
 
-def _column(acc: PartCollector, name: str, x: float, z: float, y0: float, y1: float, radii, detail: float) -> None:
+def _column(acc: PartCollector, name: str, x: float, z: float, y0: float, y1: float, radii,
+            detail: float) -> None:
     """Telescoping vertical tubes from y0 to y1 with clamps (wing bolts) at the joins."""
     n = tess(18, detail, 8)
     k = len(radii)
@@ -262,8 +293,8 @@ def _column(acc: PartCollector, name: str, x: float, z: float, y0: float, y1: fl
     acc.add(f"{name}.stand", "chrome", None, *chrome)
 
 
-def _cymbal_felt_stack(acc: PartCollector, name: str, T: np.ndarray, D: float, detail: float, part: str | None,
-                       floor: _Floor, stand: bool) -> None:
+def _cymbal_felt_stack(acc: PartCollector, name: str, T: np.ndarray, D: float, detail: float,
+                       part: str | None, floor: _Floor, stand: bool) -> None:
     """The static stand under a cymbal: cup, bottom felt, tilter rod, tilter, telescoping tubes, tripod."""
     if not stand:
         return
@@ -551,7 +582,8 @@ def _footboard(acc: PartCollector, pname: str, detail: float, width: float) -> N
              box((0.5 * width, 0.02, 0.024), [0, 0.009, -0.012]),
              box((0.02, 0.018, 0.016), [0, 0.012, -L + 0.012])]                  # strap block
     acc.add(f"pedal.{pname}.footboard", "chrome", part, *board)
-    acc.add(f"pedal.{pname}.grip", "rubber", part, box((width * 0.8, 0.002, L * 0.55), [0, 0.0295, -0.55 * L]))
+    acc.add(f"pedal.{pname}.grip", "rubber", part,
+            box((width * 0.8, 0.002, L * 0.55), [0, 0.0295, -0.55 * L]))
 
 
 def _kick_pedal(acc: PartCollector, kit: Kit, pname: str, detail: float, floor: _Floor) -> None:
@@ -573,7 +605,8 @@ def _kick_pedal(acc: PartCollector, kit: Kit, pname: str, detail: float, floor: 
         chrome.append(box((0.014, axle[1] + 0.01, 0.024), [x + sx * 0.052, 0.5 * (axle[1] + 0.01), axle[2]]))
         chrome.append(rod([x + sx * 0.045, axle[1], axle[2]], [x + sx * 0.064, axle[1], axle[2]], 0.015, n))
     chrome.append(rod([x - 0.064, axle[1], axle[2]], [x + 0.064, axle[1], axle[2]], 0.0055, n))
-    chrome.append(rod([x + 0.026, axle[1], axle[2]], [x + 0.036, axle[1], axle[2]], 0.024, tess(20, detail, 10)))
+    chrome.append(rod([x + 0.026, axle[1], axle[2]], [x + 0.036, axle[1], axle[2]], 0.024,
+                      tess(20, detail, 10)))
     acc.add(f"pedal.{pname}.frame", "metal.black", None, *dark)
     acc.add(f"pedal.{pname}.axle", "chrome", None, *chrome)
     # the beater (moving): hub on the axle, shaft along local +Y, felt head centred at (0, L, 0)
@@ -581,14 +614,14 @@ def _kick_pedal(acc: PartCollector, kit: Kit, pname: str, detail: float, floor: 
     acc.add(f"pedal.{pname}.beater", "chrome", part,
             rod([-0.011, 0, 0], [0.011, 0, 0], 0.012, n),
             rod([0, 0.0, 0], [0, BEATER_LENGTH, 0], 0.0042, 8),
-            rod([-0.0035, BEATER_LENGTH - BEATER_RADIUS * 0.4, 0], [0.0035, BEATER_LENGTH - BEATER_RADIUS * 0.4, 0],
-                0.008, 8))
+            rod([-0.0035, BEATER_LENGTH - BEATER_RADIUS * 0.4, 0],
+                [0.0035, BEATER_LENGTH - BEATER_RADIUS * 0.4, 0], 0.008, 8))
     w = 0.028
     rb = BEATER_RADIUS
     head = lathe([(0.0, -w), (rb - 0.006, -w), (rb - 0.0015, -w + 0.002), (rb, -w + 0.007), (rb, w - 0.007),
                   (rb - 0.0015, w - 0.002), (rb - 0.006, w), (0.0, w)], tess(24, detail, 12))
-    acc.add(f"pedal.{pname}.beater.head", "felt", part, transformed(head, matrix4(np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1.0]]),
-                                                                         [0, BEATER_LENGTH, 0])))
+    acc.add(f"pedal.{pname}.beater.head", "felt", part,
+            transformed(head, matrix4(np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1.0]]), [0, BEATER_LENGTH, 0])))
     floor.add_line([x, hinge[2] + 0.08], [x, z_front], 0.08, 6)
 
 
@@ -616,7 +649,8 @@ def _hihat_pedal(acc: PartCollector, kit: Kit, pname: str, detail: float, floor:
     b = np.array([sx_, 0.004, sz_])
     if pc.stand and np.linalg.norm(b - a) > 0.02:
         L = float(np.linalg.norm(b - a))
-        dark.append(box((0.04, 0.008, L), 0.5 * (a + b), frame_from_axes(np.cross([0, 1, 0], b - a), [0, 1, 0])))
+        dark.append(box((0.04, 0.008, L), 0.5 * (a + b),
+                        frame_from_axes(np.cross([0, 1, 0], b - a), [0, 1, 0])))
     acc.add(f"pedal.{pname}.frame", "metal.black", None, *dark)
     acc.add(f"pedal.{pname}.axle", "chrome", None, *chrome)
     floor.add_line([x, hinge[2] + 0.08], [x, front], 0.08, 6)
@@ -706,7 +740,8 @@ def kit_meshes(kit: Kit, detail: float = 1.0) -> list[MeshPart]:
         if pc.mesh:
             _mesh_file(acc, kit, name, pc)
             if pc.kind == "cymbal":
-                _cymbal_felt_stack(acc, name, kit.piece_world(name), pc.diameter, detail, None, floor, pc.stand)
+                _cymbal_felt_stack(acc, name, kit.piece_world(name), pc.diameter, detail, None, floor,
+                                   pc.stand)
             continue
         if pc.kind in ("kick", "snare", "tom", "floortom"):
             _drum(acc, kit, name, pc, detail)

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mvrender.config import CuesConfig
 from mvrender.animation.grid import SongGrid
+from mvrender.config import CuesConfig
 from mvrender.scene.director import find_fills
 
 # (position, target, gain) of the wash spots: two rims from behind, one pool on the dark backdrop (it is
@@ -49,8 +49,8 @@ class LightCues:
         vel = events["velocity"].astype(np.float64)
         if cfg.enabled and cfg.accent.enabled and cfg.accent.intensity > 0:
             for piece_name, piece in kit.pieces.items():
-                sel = np.array([t in cfg.accent.events and t in kit.events and kit.events[t].piece == piece_name
-                                for t in types], dtype=bool)
+                sel = np.array([t in cfg.accent.events and t in kit.events
+                                and kit.events[t].piece == piece_name for t in types], dtype=bool)
                 if not sel.any():
                     continue
                 p = np.array(piece.position, dtype=np.float64)
@@ -76,7 +76,8 @@ class LightCues:
         for s in self.spots:
             out[s.name] = {"type": "spot", "cutoff_angle": s.cone, "beam_width": 0.75 * s.cone,
                            "to_world": mi.ScalarTransform4f().look_at(origin=list(s.position),
-                                                                      target=list(s.target), up=[0.0, 1.0, 0.0]),
+                                                                      target=list(s.target),
+                                                                      up=[0.0, 1.0, 0.0]),
                            "intensity": {"type": "rgb", "value": [1.0, 1.0, 1.0]}}
         return out
 

@@ -9,8 +9,8 @@ import pydantic
 import trimesh
 
 from mvrender.errors import SceneError
-from mvrender.tomlio import Frozen, load_model
 from mvrender.resources import data_dir
+from mvrender.tomlio import Frozen, load_model
 
 Vec3 = tuple[float, float, float]
 

@@ -39,7 +39,8 @@ class Poser:
             v = np.empty_like(lv)
             n = np.empty_like(ln)
             for kind, idx, sl in plan:
-                M = (motion.joint_world if kind == "joint" else motion.part_world)[frame, idx].astype(np.float64)
+                M = (motion.joint_world if kind == "joint"
+                     else motion.part_world)[frame, idx].astype(np.float64)
                 R, t = M[:3, :3], M[:3, 3]
                 v[sl] = lv[sl] @ R.T + t
                 n[sl] = ln[sl] @ R.T
@@ -105,8 +106,8 @@ def interpolate_motion(motion: Motion, times: np.ndarray) -> Motion:
     times = np.asarray(times, dtype=np.float64)
     if len(ft) == 1:
         j = np.zeros(len(times), int)
-        return Motion(times, motion.joint_names, motion.joint_world[j], motion.part_names, motion.part_world[j],
-                      motion.site_names, motion.site_world[j], motion.events)
+        return Motion(times, motion.joint_names, motion.joint_world[j], motion.part_names,
+                      motion.part_world[j], motion.site_names, motion.site_world[j], motion.events)
     j = np.clip(np.searchsorted(ft, times, side="right") - 1, 0, len(ft) - 2)
     u = np.clip((times - ft[j]) / (ft[j + 1] - ft[j]), 0.0, 1.0)
 

@@ -55,8 +55,8 @@ def sensor_dict(cfg: Config, camera: np.ndarray, fov: float | None = None,
 
     r, c = cfg.render, cfg.camera
     d = {
-        "type": "perspective", "id": "camera", "fov": float(fov if fov is not None else c.fov), "fov_axis": "x",
-        "to_world": mi.ScalarTransform4f(camera.tolist()),
+        "type": "perspective", "id": "camera", "fov": float(fov if fov is not None else c.fov),
+        "fov_axis": "x", "to_world": mi.ScalarTransform4f(camera.tolist()),
         # each sub-frame renders its share of the spp (passed to mi.render); the sampler is created for
         # that share, so multijitter does not round a count it never draws (128 → 132)
         "sampler": {"type": r.sampler, "sample_count": -(-r.spp // r.subframes), "seed": r.seed},
@@ -99,7 +99,8 @@ class Staging:
             snare = next((p for p in kit.pieces.values() if p.kind == "snare"), None)
             return None if snare is None else np.asarray(snare.position, dtype=np.float64)
         if focus == "hands":
-            return 0.5 * (motion.joint("grip.L")[:, :3, 3] + motion.joint("grip.R")[:, :3, 3]).astype(np.float64)
+            return 0.5 * (motion.joint("grip.L")[:, :3, 3]
+                          + motion.joint("grip.R")[:, :3, 3]).astype(np.float64)
         return None
 
 
@@ -123,6 +124,7 @@ class LoadedScene:
         self.thin_lens = cfg.camera.aperture > 0
 
     def apply(self, motion: Motion, frame: int, track: CameraTrack, at: int, lights: dict | None) -> None:
-        """Pose the meshes at ``motion`` frame ``frame``, the camera at ``track`` row ``at``, the cue lights."""
+        """Pose the meshes at ``motion`` frame ``frame``, the camera at ``track`` row ``at``, the cue
+        lights."""
         self.updater.apply(self.poser.pose(motion, frame), track.to_world[at], track.fov[at],
                            track.focus_distance[at] if self.thin_lens else None, lights)

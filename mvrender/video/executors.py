@@ -13,9 +13,9 @@ kinds through one small interface:
 
 A frame is handed out one at a time, two per worker (one rendering, one waiting) so a worker never idles
 between frames. A worker that dies (killed, out of memory, crashed, its node lost) has its in-flight
-frames re-queued and is replaced by a new one (which loads the scene again); a frame that has been lost ``max_retries`` + 1 times fails the job. An exception raised
-inside a worker (a bad scene file, a bug) is re-raised in the caller with its own type, so an
-MvrenderError still prints as one line.
+frames re-queued and is replaced by a new one (which loads the scene again); a frame that has been lost
+``max_retries`` + 1 times fails the job. An exception raised inside a worker (a bad scene file, a bug) is
+re-raised in the caller with its own type, so an MvrenderError still prints as one line.
 
 Workers build everything from picklable inputs (a SceneJob: the scene plan — kit, skeleton, config,
 events, meter —, the Motion of the whole song, and the function that gives the Motion at sub-frame
@@ -212,7 +212,8 @@ class _Dispatcher(ABC):
 
     # -- internals ------------------------------------------------------------------------------
     def _fill(self) -> None:
-        while self._error is None and self._queue and (self._horizon is None or self._queue[0] < self._horizon):
+        while self._error is None and self._queue and (self._horizon is None
+                                                       or self._queue[0] < self._horizon):
             free = [k for k in self._usable if len(self._inflight[k]) < self.per_worker]
             if not free:
                 return
@@ -470,8 +471,8 @@ class LocalExecutor(_Dispatcher):
             return ("frame", key, msg[1], msg[2])
         if kind == "error":
             frame = msg[1]
-            where = f"worker process {self._procs[key].proc.pid}" + (f" (frame {frame})" if frame is not None else
-                                                                     " (loading the scene)")
+            where = f"worker process {self._procs[key].proc.pid}" + (f" (frame {frame})" if frame is not None
+                                                                     else " (loading the scene)")
             return ("error", key, frame, _reraise(msg[2], where))
         return ("ignored", key)
 
@@ -655,13 +656,13 @@ class RayExecutor(_Dispatcher):
         res = self._ray.cluster_resources()
         n = int(res.get("CPU", 0) // self.cpus_per_actor)
         if n < 1:
-            raise JobError(f"the cluster has {res.get('CPU', 0):g} CPUs; {self.cpus_per_actor:g} per actor asked",
-                           field="--ray-cpus-per-actor")
+            raise JobError(f"the cluster has {res.get('CPU', 0):g} CPUs; {self.cpus_per_actor:g} per actor"
+                           " asked", field="--ray-cpus-per-actor")
         if self.gpus_per_actor > 0:
             n = min(n, int(res.get("GPU", 0) // self.gpus_per_actor))
             if n < 1:
-                raise JobError(f"the cluster has {res.get('GPU', 0):g} GPUs; {self.gpus_per_actor:g} per actor "
-                               "asked", field="--ray-gpus-per-actor")
+                raise JobError(f"the cluster has {res.get('GPU', 0):g} GPUs; {self.gpus_per_actor:g} per"
+                               " actor asked", field="--ray-gpus-per-actor")
         return max(1, n)
 
     def start(self, job: SceneJob, max_workers: int | None = None) -> None:
@@ -840,9 +841,11 @@ def make_executor(options) -> Executor:
         if not ray_cpus_per_actor > 0:
             raise MvrenderError(f"needs a number > 0, got {ray_cpus_per_actor}", field="--ray-cpus-per-actor")
         if not ray_gpus_per_actor >= 0:
-            raise MvrenderError(f"needs a number >= 0, got {ray_gpus_per_actor}", field="--ray-gpus-per-actor")
+            raise MvrenderError(f"needs a number >= 0, got {ray_gpus_per_actor}",
+                                field="--ray-gpus-per-actor")
         if address is not None and not _ray_address_ok(address):
-            raise MvrenderError(f"expected auto, host:port or ray://host:port, got {address!r}", field="--address")
+            raise MvrenderError(f"expected auto, host:port or ray://host:port, got {address!r}",
+                                field="--address")
         import_ray()
         return RayExecutor(address=address, actors=workers, cpus_per_actor=ray_cpus_per_actor,
                            gpus_per_actor=ray_gpus_per_actor)

@@ -247,6 +247,7 @@ def check_still_args(output: Path, time_s: float) -> None:
     """A still's output name and time, checked before anything is computed (MvrenderError)."""
     output = Path(output)
     if output.suffix.lower() not in (".png", ".exr"):
-        raise MvrenderError(f"a still is .png or .exr, got {output.suffix or 'no suffix'}", path=output, field="-o")
+        raise MvrenderError(f"a still is .png or .exr, got {output.suffix or 'no suffix'}", path=output,
+                            field="-o")
     if not np.isfinite(time_s) or time_s < 0:
         raise MvrenderError(f"{time_s} is not a time >= 0 in seconds", field="--time")

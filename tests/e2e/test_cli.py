@@ -26,8 +26,8 @@ def mvrender(*args, cwd=None):
 @pytest.mark.slow
 def test_render_one_second_of_the_demo(tmp_path):
     out = tmp_path / "demo.mp4"
-    r = mvrender("render", DEMO_MID, "--audio", DEMO_WAV, "-o", out, "--frames", "0:24", "--config", "preview",
-                 "--set", "render.fps=24", *TINY)
+    r = mvrender("render", DEMO_MID, "--audio", DEMO_WAV, "-o", out, "--frames", "0:24",
+                 "--config", "preview", "--set", "render.fps=24", *TINY)
     assert r.returncode == 0, r.stderr
     info = probe_video(out)
     assert (info.width, info.height) == (64, 36)
@@ -42,7 +42,6 @@ def test_render_one_second_of_the_demo(tmp_path):
 @pytest.mark.slow
 def test_whole_song_length_follows_the_audio_and_resume_skips_frames(tmp_path):
     """Without --frames the video is as long as the audio; a second run reuses every frame."""
-    import wave
 
     from mvrender.video.audio import decode_audio, write_wav
 
@@ -67,7 +66,7 @@ def test_whole_song_length_follows_the_audio_and_resume_skips_frames(tmp_path):
 
 def _one_line_error(r, *needles):
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
-    lines = [l for l in r.stderr.splitlines() if l.strip() and not l.startswith("warning:")]
+    lines = [line for line in r.stderr.splitlines() if line.strip() and not line.startswith("warning:")]
     assert len(lines) == 1, r.stderr
     assert "Traceback" not in r.stderr
     for n in needles:

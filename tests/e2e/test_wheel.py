@@ -21,7 +21,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 SONG = REPO / "demo" / "demo.mid"
-SMALL = ["--config", "draft", "--set", "render.width=64", "--set", "render.height=36", "--set", "render.spp=2"]
+SMALL = ["--config", "draft", "--set", "render.width=64", "--set", "render.height=36",
+         "--set", "render.spp=2"]
 
 
 def _run(cmd, **kw):
@@ -124,7 +125,8 @@ def test_a_pose_library_solved_by_an_installed_tool_goes_to_the_user_cache(insta
     assert "height = 1.75" in text
     profile.write_text(text.replace("height = 1.75", "height = 1.85"))
     shipped = sorted(p.name for p in (site / "mvrender" / "data" / "poses").iterdir())
-    r = _mvrender(installed, "motion", "song.mid", "--profile", "tall.toml", "--fps", "10", "-o", "m.npz", cwd=work)
+    r = _mvrender(installed, "motion", "song.mid", "--profile", "tall.toml", "--fps", "10", "-o", "m.npz",
+                  cwd=work)
     assert r.returncode == 0, r.stderr
     cached = list((home / ".cache" / "mvrender" / "poses").glob("*.toml"))
     assert [p.name for p in cached] == ["tall.rock.toml"]

@@ -60,7 +60,8 @@ CASES = [
     Case("metal_overhead", "metal", 12.3, ("camera.rig='overhead'",), TOL),
     Case("rock_crash_cues", "rock", 13.15, ("camera.rig='front'", "cues.enabled=true"), TOL),
     Case("lefty_orbit_dof_denoised", "rock-lefty", 2.0,
-         ("camera.rig='orbit'", "camera.aperture=0.02", "camera.focus='hands'", "render.denoise='pyoidn'"), TOL),
+         ("camera.rig='orbit'", "camera.aperture=0.02", "camera.focus='hands'",
+          "render.denoise='pyoidn'"), TOL),
     Case("rock_director_fill", "rock", 11.6, ("camera.rig='auto'",), TOL),
 ]
 

@@ -41,7 +41,8 @@ def test_orbit_turns_once_per_orbit_bars_and_follows_the_tempo():
     np.testing.assert_allclose(full, start, atol=1e-9)
     centre = np.array(RIGS["orbit"].target)
     assert start[2] < centre[2] < half[2]                 # half a turn: behind the kit
-    slow = SongGrid.regular(1.0, 4)                        # half the tempo: the same angle takes twice as long
+    # half the tempo: the same angle takes twice as long
+    slow = SongGrid.regular(1.0, 4)
     np.testing.assert_allclose(camera_track(cam, [4 * bar], slow).to_world[0], track.to_world[1], atol=1e-9)
 
 

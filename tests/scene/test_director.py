@@ -37,7 +37,8 @@ def song() -> np.ndarray:
         for beat in range(4):
             if bar == 10 and beat >= 2:
                 continue
-            ev.append((t0 + 0.5 * beat, "BASS" if beat % 2 == 0 else "SNARE", "RF" if beat % 2 == 0 else "L", 0.9))
+            ev.append((t0 + 0.5 * beat, "BASS" if beat % 2 == 0 else "SNARE", "RF" if beat % 2 == 0 else "L",
+                       0.9))
     ev += [(16.0, "CRASH", "R", 1.0), (22.0, "CRASH", "R", 0.9), (27.0, "CRASH", "R", 0.7)]
     out = np.array(sorted(ev), dtype=EVENT_DTYPE)
     return out

@@ -1,4 +1,5 @@
-"""mvrender.scene.kit_meshes / body_meshes / shapes / materials: procedural kit, mannequin and stick geometry."""
+"""mvrender.scene.kit_meshes / body_meshes / shapes / materials: procedural kit, mannequin and stick
+geometry."""
 
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ from mvrender.animation.kinematics import forward_kinematics
 from mvrender.animation.kit import BEATER_LENGTH, BEATER_RADIUS, CYMBAL_THICKNESS, Kit, load_kit
 from mvrender.animation.skeleton import Proportions, build_skeleton
 from mvrender.errors import KitError
-from mvrender.scene.materials import MATERIALS, material
 from mvrender.scene.body_meshes import body_meshes, stick_meshes
 from mvrender.scene.kit_meshes import kit_meshes
+from mvrender.scene.materials import MATERIALS, material
 from mvrender.scene.shapes import MeshPart, lathe, mesh_arrays, triangle_count
 
 KIT_MATERIALS = ("lacquer.red", "lacquer.black", "lacquer.blue", "wrap.sparkle", "chrome.shell", "bronze",

@@ -45,7 +45,8 @@ def test_presets_validate_and_differ_as_documented():
 @pytest.mark.parametrize("override,needle", [
     ("render.spp=0", "render.spp: 0 is out of range 1..65536"),
     ("render.motion_blur=1.5", "render.motion_blur: 1.5 is out of range 0..1"),
-    ("render.denoise=fast", "render.denoise: 'fast' is not allowed (allowed: 'off', 'pyoidn', 'optix' or 'auto')"),
+    ("render.denoise=fast",
+     "render.denoise: 'fast' is not allowed (allowed: 'off', 'pyoidn', 'optix' or 'auto')"),
     ("render.tonemap=aces", "render.tonemap: 'aces' is not allowed (allowed: 'srgb' or 'filmic')"),
     ("output.exr=yes", "output.exr: 'yes' is not true or false"),
     ("output.crf=60", "output.crf: 60 is out of range 0..51"),
@@ -71,7 +72,7 @@ def test_extends_layers_and_refuses_cycles(tmp_path):
         load_config(a)
 
 
-# -- pieces ---------------------------------------------------------------------------------------------------
+# -- pieces -------------------------------------------------------------------------------------------------
 def test_subframes_are_centred_inside_the_shutter():
     cfg = load_config("preview", ["render.motion_blur=0.5", "render.motion_samples=4", "render.fps=25"])
     off = subframe_offsets(cfg)
@@ -126,7 +127,7 @@ def test_compare_metrics_and_temporal_flicker(tmp_path):
     assert temporal_flicker(frames, mask) == pytest.approx(3.0)
 
 
-# -- renders --------------------------------------------------------------------------------------------------
+# -- renders ------------------------------------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["draft", "preview", "final", "stage"])
 def test_every_preset_renders(song, preset):
@@ -141,7 +142,8 @@ def test_every_preset_renders(song, preset):
 def test_every_rig_renders_its_own_view(song):
     images = {}
     for rig in RIG_NAMES:
-        images[rig] = _renderer(song, "draft", ["render.denoise='off'", f"camera.rig='{rig}'"]).render_linear(0)
+        images[rig] = _renderer(song, "draft",
+                                ["render.denoise='off'", f"camera.rig='{rig}'"]).render_linear(0)
         assert np.all(np.isfinite(images[rig])) and images[rig].mean() > 0.01, rig
     for a in RIG_NAMES:
         for b in RIG_NAMES:
@@ -170,7 +172,8 @@ def test_motion_blur_samples_sub_frames_at_the_same_total_spp(song):
     blur = _renderer(song, "preview", ["render.motion_blur=0.5", "render.motion_samples=4"], times=(t,))
     assert blur.K == 4 and sum(blur.spp_k) == blur.cfg.render.spp
     exact = song.motion(blur.sub_times)
-    np.testing.assert_allclose(blur.subframe_motion(0).site("stick_tip.R"), exact.site("stick_tip.R"), atol=1e-6)
+    np.testing.assert_allclose(blur.subframe_motion(0).site("stick_tip.R"), exact.site("stick_tip.R"),
+                               atol=1e-6)
     travel = np.linalg.norm(np.diff(exact.site("stick_tip.R"), axis=0), axis=1).sum()
     assert travel > 0.01         # centimetres within the shutter: the stick streaks
     sharp = _renderer(song, "preview", ["render.motion_blur=0"], times=(t,))
@@ -195,8 +198,8 @@ def test_a_fixed_seed_keeps_static_pixels_still_and_per_frame_seeds_do_not(song)
                     m.part_world[[0, 0]], m.site_names, m.site_world[[0, 0]], m.events)
     diff = {}
     for per_frame in (False, True):
-        cfg = load_config("draft", [*TINY, "render.denoise='off'", f"render.seed_per_frame={str(per_frame).lower()}",
-                                    "camera.rig='front'"])
+        cfg = load_config("draft", [*TINY, "render.denoise='off'",
+                                    f"render.seed_per_frame={str(per_frame).lower()}", "camera.rig='front'"])
         f = frame_renderer(song, cfg, frozen)
         diff[per_frame] = relative_mse(f.render_linear(1), f.render_linear(0))
     assert diff[False] < 1e-9 < 1e-3 < diff[True]   # (1e-9: the order of parallel film accumulation)
@@ -243,5 +246,6 @@ def test_sub_frames_are_computed_per_block_of_frames(song):
         sub = fr.sub_times[2 * i:2 * i + 2]
         np.testing.assert_allclose(sub, times[i] + np.array([-0.125, 0.125]) / 24)
         np.testing.assert_allclose(fr.subframe_motion(i).frame_times, sub)
-        np.testing.assert_allclose(fr.camera(i).to_world, camera_track(fr.cfg.camera, sub, fr.staging.plan.grid).to_world)
+        np.testing.assert_allclose(fr.camera(i).to_world,
+                                   camera_track(fr.cfg.camera, sub, fr.staging.plan.grid).to_world)
     assert fr.render(BLOCK + 5)[1].shape == (18, 32, 3)

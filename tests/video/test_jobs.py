@@ -21,8 +21,17 @@ from PIL import Image
 from mvrender.config import load_config
 from mvrender.errors import JobError
 from mvrender.video.executors import _Dispatcher, default_local_workers
-from mvrender.video.jobs import (JobSpec, Progress, WorkDirLock, check_manifest, frame_path, prepare_work_dir,
-                                 read_frame, run_job, write_frame)
+from mvrender.video.jobs import (
+    JobSpec,
+    Progress,
+    WorkDirLock,
+    check_manifest,
+    frame_path,
+    prepare_work_dir,
+    read_frame,
+    run_job,
+    write_frame,
+)
 from mvrender.video.mux import probe_video, read_video_frames
 
 REPO = Path(__file__).resolve().parents[2]
@@ -55,7 +64,8 @@ class FakeExecutor(_Dispatcher):
         super().__init__(max_retries=max_retries)
         self.n_workers = workers
         self.rng = random.Random(seed)
-        self.die_with, self.fail_at, self.interrupt_at, self.forbid = set(die_with or ()), fail_at, interrupt_at, forbid
+        self.die_with, self.fail_at, self.interrupt_at, self.forbid = (set(die_with or ()), fail_at,
+                                                                       interrupt_at, forbid)
         self.always_die = set(always_die)
         self.exr = False
         self.sent: list[tuple[int, int, int | None]] = []    # (worker, frame, horizon)
@@ -111,7 +121,8 @@ def spec_for(tmp_path, frames=range(0, 20), **kw) -> JobSpec:
                    inputs=inputs, quiet=True, **kw)
 
 
-JOB = SimpleNamespace(cfg=load_config("preview", [f"render.width={W}", f"render.height={H}", "render.fps=24"]))
+JOB = SimpleNamespace(cfg=load_config("preview", [f"render.width={W}", f"render.height={H}",
+                                                  "render.fps=24"]))
 
 
 def temporaries(root: Path) -> list[Path]:
@@ -272,8 +283,8 @@ def test_a_frame_that_keeps_killing_workers_fails_the_job(tmp_path):
 def test_exr_frames_are_written_with_the_pngs(tmp_path):
     from mvrender.video.exr import read_exr
 
-    job = SimpleNamespace(cfg=load_config("preview", [f"render.width={W}", f"render.height={H}", "render.fps=24",
-                                                      "output.exr=true"]))
+    job = SimpleNamespace(cfg=load_config("preview", [f"render.width={W}", f"render.height={H}",
+                                                      "render.fps=24", "output.exr=true"]))
     spec = spec_for(tmp_path, frames=range(0, 6))
     ex = FakeExecutor()
     ex.exr = True
@@ -298,7 +309,8 @@ def test_progress_log_lines(capsys):
     p.close()
     lines = out.getvalue().splitlines()
     assert lines[0] == "render: 10/40 frames already there, 30 to render"
-    assert lines[-1].startswith("render: 40/40 frames,") and "frames/min" in lines[-1] and "ETA 0:00" in lines[-1]
+    assert (lines[-1].startswith("render: 40/40 frames,") and "frames/min" in lines[-1]
+            and "ETA 0:00" in lines[-1])
     assert len(lines) < 12
     quiet = io.StringIO()
     q = Progress(total=5, done=0, quiet=True, stream=quiet)
@@ -325,7 +337,8 @@ def mvrender(*args, timeout=600, **kw):
 
 
 def pngs(work_dir: Path) -> dict[int, np.ndarray]:
-    return {int(p.stem): np.asarray(Image.open(p).convert("RGB")) for p in sorted(work_dir.glob("[0-9]*.png"))}
+    return {int(p.stem): np.asarray(Image.open(p).convert("RGB"))
+            for p in sorted(work_dir.glob("[0-9]*.png"))}
 
 
 def assert_same_frames(a: dict, b: dict):
@@ -340,7 +353,8 @@ def reference(tmp_path_factory):
     d = tmp_path_factory.mktemp("ref")
     out = d / "ref.mp4"
     t0 = time.monotonic()
-    r = mvrender("render", DEMO_MID, "--audio", DEMO_WAV, "-o", out, "--frames", "0:40", "--workers", "1", *TINY)
+    r = mvrender("render", DEMO_MID, "--audio", DEMO_WAV, "-o", out, "--frames", "0:40", "--workers", "1",
+                 *TINY)
     assert r.returncode == 0, r.stderr
     return SimpleNamespace(out=out, frames=pngs(d / "ref.frames"), video=read_video_frames(out),
                            wall_s=time.monotonic() - t0)
@@ -361,8 +375,8 @@ def test_sigkill_at_random_moments_then_resume_gives_the_same_video(tmp_path, re
     seed = int(os.environ.get("MVRENDER_KILL_SEED", "6"))
     rng = random.Random(seed)
     out = tmp_path / "k.mp4"
-    cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "--audio", str(DEMO_WAV), "-o", str(out),
-           "--frames", "0:40", "--workers", "2", *TINY]
+    cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "--audio", str(DEMO_WAV),
+           "-o", str(out), "--frames", "0:40", "--workers", "2", *TINY]
     frames_dir = tmp_path / "k.frames"
 
     def done() -> int:
@@ -405,8 +419,8 @@ def test_sigkill_at_random_moments_then_resume_gives_the_same_video(tmp_path, re
 @pytest.mark.slow
 def test_ctrl_c_stops_cleanly(tmp_path, reference):
     out = tmp_path / "c.mp4"
-    cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "--audio", str(DEMO_WAV), "-o", str(out),
-           "--frames", "0:40", *TINY]
+    cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "--audio", str(DEMO_WAV),
+           "-o", str(out), "--frames", "0:40", *TINY]
     # as from a terminal: SIGINT at its default even when this suite runs where it is ignored (a
     # background job of a non-interactive shell), which Python would otherwise inherit
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -505,8 +519,8 @@ def test_an_exception_in_a_worker_is_raised_here(tmp_path):
         run_job(spec, broken, LocalExecutor(workers=1, threads=1))
     assert not spec.output.exists() and not temporaries(tmp_path)
     n = len(job.motion.frame_times)
-    spec = JobSpec(name="e", output=tmp_path / "e.mp4", work_dir=tmp_path / "e.frames", frames=range(n - 2, n + 1),
-                   inputs={"x": "1"}, quiet=True)
+    spec = JobSpec(name="e", output=tmp_path / "e.mp4", work_dir=tmp_path / "e.frames",
+                   frames=range(n - 2, n + 1), inputs={"x": "1"}, quiet=True)
     with pytest.raises(IndexError) as info:
         run_job(spec, job, LocalExecutor(workers=1, threads=1))
     assert "raised in worker process" in "\n".join(getattr(info.value, "__notes__", []))

@@ -10,7 +10,13 @@ import pytest
 from mvrender.errors import AudioError, ConfigError
 from mvrender.video.audio import write_wav
 from mvrender.video.mux import (
-    VideoError, VideoSizeError, VideoWriter, extract_audio, part_path, probe_video, read_video_frames,
+    VideoError,
+    VideoSizeError,
+    VideoWriter,
+    extract_audio,
+    part_path,
+    probe_video,
+    read_video_frames,
 )
 from mvrender.video.onsets import detect_onsets
 from mvrender.video.synth import synthesize

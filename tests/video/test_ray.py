@@ -18,7 +18,6 @@ ray = pytest.importorskip("ray")
 
 from mvrender.video.jobs import JobSpec, run_job  # noqa: E402
 from mvrender.video.mux import probe_video, read_video_frames  # noqa: E402
-
 from tests.video.test_jobs import DEMO_MID, DEMO_WAV, REPO, TINY, _job, assert_same_frames, pngs, temporaries  # noqa: E402,E501
 
 pytestmark = pytest.mark.slow
@@ -48,8 +47,8 @@ def local_run(tmp_path_factory, job):
     from mvrender.video.executors import LocalExecutor
 
     d = tmp_path_factory.mktemp("local")
-    spec = JobSpec(name="l", output=d / "l.mp4", work_dir=d / "l.frames", frames=range(0, N), inputs={"x": "1"},
-                   quiet=True)
+    spec = JobSpec(name="l", output=d / "l.mp4", work_dir=d / "l.frames", frames=range(0, N),
+                   inputs={"x": "1"}, quiet=True)
     run_job(spec, job, LocalExecutor(workers=2), audio_path=DEMO_WAV)
     return pngs(spec.work_dir), read_video_frames(spec.output)
 

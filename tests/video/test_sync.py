@@ -53,8 +53,9 @@ def contact_frames(motion, t_max: float) -> list[tuple[float, str, int]]:
 def song_motion(overrides=()):
     from mvrender.pipeline import Request, plan_render
 
-    plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV, overrides=[a for a in TINY if a.startswith("render.")],
-                       force=True, output=Path("/nonexistent/unused.mp4")))
+    plan = plan_render(Request(midi=DEMO_MID, audio=DEMO_WAV,
+                       overrides=[a for a in TINY if a.startswith("render.")], force=True,
+                       output=Path("/nonexistent/unused.mp4")))
     return plan.job.motion
 
 
@@ -70,7 +71,8 @@ def assert_in_sync(mp4: Path, motion, frames: int, shift_s: float = 0.0):
         assert abs(o - t) < 0.005, f"{typ} at {t:.3f} s: the nearest onset in the MP4 is at {o:.4f} s"
         err = abs(frame - o * FPS)
         worst = max(worst, err)
-        assert err <= 0.5 + 0.03, f"{typ} at {t:.3f} s: contact frame {frame}, sound starts at frame {o * FPS:.2f}"
+        assert err <= 0.5 + 0.03, (f"{typ} at {t:.3f} s: contact frame {frame}, sound starts at frame "
+                                   f"{o * FPS:.2f}")
     return worst
 
 
@@ -109,8 +111,8 @@ def test_audio_offset_puts_a_late_song_back_in_sync(synced, tmp_path):
     wav = write_wav(tmp_path / "late.wav", late, SR)
     out = tmp_path / "late.mp4"
     stamps = {p.name: p.stat().st_mtime_ns for p in (d / "frames").glob("[0-9]*.png")}
-    r = mvrender("render", DEMO_MID, "--audio", wav, "--audio-offset", "-0.3", "-o", out, "--frames", f"0:{CLIP}",
-                 "--work-dir", d / "frames", *TINY)
+    r = mvrender("render", DEMO_MID, "--audio", wav, "--audio-offset", "-0.3", "-o", out,
+                 "--frames", f"0:{CLIP}", "--work-dir", d / "frames", *TINY)
     assert r.returncode == 0, r.stderr
     assert {p.name: p.stat().st_mtime_ns for p in (d / "frames").glob("[0-9]*.png")} == stamps
     assert probe_video(out).n_frames == CLIP
@@ -139,7 +141,8 @@ def test_the_video_lasts_as_long_as_the_audio_in_every_format(tmp_path_factory, 
     for ext, codec in formats if offset == 0 else formats[::4]:  # shifted: WAV and M4A (its encoder delay)
         path = src if codec is None else d / f"clip.{ext}"
         if not path.exists():
-            subprocess.run([ffmpeg_exe(), "-v", "error", "-i", str(src), "-c:a", codec, str(path)], check=True)
+            subprocess.run([ffmpeg_exe(), "-v", "error", "-i", str(src), "-c:a", codec, str(path)],
+                           check=True)
         out = d / f"{ext}{offset:+}.mp4"
         r = mvrender("render", DEMO_MID, "--audio", path, "--audio-offset", offset, "-o", out, "--work-dir",
                      d / "frames", "--force", *TINY)  # (--force: frames are reused unless an input changed)
