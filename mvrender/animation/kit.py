@@ -145,18 +145,6 @@ def rotation_y(deg: float) -> np.ndarray:
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=np.float64)
 
 
-def axis_angle(axis: np.ndarray, rad: np.ndarray) -> np.ndarray:
-    """Rotation matrices about a unit ``axis`` (3,) for angles ``rad`` (N,) → (N, 3, 3)."""
-    axis = np.asarray(axis, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis)
-    rad = np.asarray(rad, dtype=np.float64)
-    x, y, z = axis
-    K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
-    s = np.sin(rad)[:, None, None]
-    c = np.cos(rad)[:, None, None]
-    return np.eye(3) + s * K + (1 - c) * (K @ K)
-
-
 class Kit:
     """A validated kit with its derived geometry (piece frames, hit points, pedals)."""
 
@@ -224,9 +212,6 @@ class Kit:
             return -v
         ha, hb = self.events[a].hand, self.events[b].hand
         return 0.0 if ha == hb else (1.0 if ha > hb else -1.0) * 0.5
-
-    def feet_types(self) -> set[str]:
-        return {t for t, e in self.events.items() if set(e.limbs) <= {"LF", "RF"}}
 
     # ---- geometry -----------------------------------------------------------------------------
     def piece_rotation(self, name: str) -> np.ndarray:
@@ -347,9 +332,6 @@ class Kit:
         pc, pr = self.pieces[piece], self.params
         return (pc.eta or pr.eta, pc.alpha_max if pc.alpha_max is not None else pr.alpha_max,
                 pc.beta or pr.beta)
-
-    def swinging_pieces(self) -> list[str]:
-        return [n for n, p in self.pieces.items() if p.kind in ("cymbal",)]
 
     def pedal_for(self, foot: str) -> tuple[str, Pedal] | None:
         for name, pedal in self.spec.pedals.items():

@@ -24,7 +24,6 @@ from mvrender.animation.skeleton import ARM_CHAIN, LEG_CHAIN, Proportions, Skele
 STROKE_HEIGHT = 0.30        # metres the stick tip rises from DOWN to UP (profile default)
 UP_EXTRA_ANGLE = 38.0       # degrees the stick turns upwards from DOWN to UP
 FOOT_LIFT = 0.045           # metres the ball of the foot hovers above the resting board in UP
-TIP_TOLERANCE = 0.5e-3      # metres: a solve worse than this is reported
 POINT_BLOCK = 4000          # poses per block of _ArmChain.key_points: its temporaries stay under 128 KB
 SINK_GROUP = 8              # consecutive poses whose sample points Solver.sinks bounds together (a third of
                             # a clearance segment's checks: close together along its path)
@@ -53,10 +52,6 @@ def chain_of(limb: str) -> tuple[str, ...]:
         return tuple(f"{j}.{limb}" for j in ARM_CHAIN)
     side = "L" if limb == "LF" else "R"
     return tuple(f"{j}.{side}" for j in LEG_CHAIN)
-
-
-def effector_of(limb: str) -> str:
-    return {"L": "stick_tip.L", "R": "stick_tip.R", "LF": "foot.L", "RF": "foot.R"}[limb]
 
 
 @dataclass

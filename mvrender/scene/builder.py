@@ -32,10 +32,6 @@ class MovingGroup:
     local_normals: list[np.ndarray]    # per piece (V_i, 3)
     faces: np.ndarray                  # (F, 3) uint32 over the concatenated vertices
 
-    @property
-    def vertex_count(self) -> int:
-        return sum(len(v) for v in self.local_vertices)
-
 
 @dataclass
 class SceneParts:

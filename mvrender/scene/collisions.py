@@ -6,8 +6,6 @@ cymbal, a forearm through a tom, or a stick through the drummer's own leg.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import trimesh
 
 from mvrender.animation.kinematics import forward_kinematics
@@ -107,10 +105,3 @@ class PoseChecker:
         return sorted(set(found))
 
 
-@lru_cache(maxsize=8)
-def _cached_checker(kit_name: str):  # pragma: no cover - convenience for interactive use
-    from mvrender.animation.kit import load_kit
-    from mvrender.animation.pose_files import pose_library
-
-    kit = load_kit(kit_name)
-    return PoseChecker(kit, pose_library(kit))

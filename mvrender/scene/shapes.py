@@ -173,11 +173,6 @@ def box(extents, centre=(0, 0, 0), rot: np.ndarray | None = None) -> trimesh.Tri
     return trimesh.creation.box(extents=np.asarray(extents, float), transform=matrix4(rot, centre))
 
 
-def torus(R: float, r: float, n: int, m: int, y: float = 0.0) -> trimesh.Trimesh:
-    t = np.linspace(0.0, 2 * np.pi, m, endpoint=False)
-    return lathe(np.stack([R + r * np.cos(t), y + r * np.sin(t)], axis=1), n)
-
-
 def frame_from_axes(x_axis, y_axis) -> np.ndarray:
     """Rotation with columns (x, y, z) from a y axis and an approximate x axis."""
     y = np.asarray(y_axis, float)
@@ -243,7 +238,6 @@ def clip_floor(mesh: trimesh.Trimesh, y0: float = 0.0) -> trimesh.Trimesh:
     if not keep.all():
         out.update_faces(keep)
     return out
-
 
 
 # ================================================================================================

@@ -21,7 +21,6 @@ from mvrender.errors import MvrenderError
 from mvrender.fsio import atomic_path
 
 EPS = 1e-2
-METRICS = ("relmse", "dssim")
 
 
 def load_linear(path: Path) -> np.ndarray:

@@ -188,10 +188,6 @@ class _Dispatcher(ABC):
     def worker_count(self) -> int:
         return len(self._inflight) or getattr(self, "n_workers", 1) or 1
 
-    @property
-    def busy(self) -> bool:
-        return bool(self._queue) or any(self._inflight.values()) or bool(self._results)
-
     def next_result(self) -> tuple[int, np.ndarray]:
         """Block until a frame is finished; (song frame index, uint8 image). After a worker raised, the
         frames that finished before are still handed out (so they are kept), then the error is raised."""

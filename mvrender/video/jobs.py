@@ -47,7 +47,6 @@ class JobSpec:
     inputs: dict[str, str]          # what the frames depend on: name → content hash (midi, kit, config, …)
     force: bool = False
     quiet: bool = False
-    keep_frames: bool = True
     resume: bool = True             # False: render every frame again (the manifest must still match)
     recorded: dict[str, str] = field(default_factory=dict)  # kept in the manifest, not compared (audio, …)
 
