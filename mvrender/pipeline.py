@@ -340,9 +340,10 @@ def check_report(song: Song) -> dict:
 
 def shot_list(song: Song, cfg: Config) -> list:
     """The auto-director's shots for this song (what ``camera.rig = "auto"`` renders)."""
-    from mvrender.scene.director import events_array, plan_shots
+    from mvrender.animation.motion import event_table
+    from mvrender.scene.director import plan_shots
 
-    return plan_shots(events_array(song.reading.performance), song.grid, song.kit, cfg.camera)
+    return plan_shots(event_table(song.reading.performance), song.grid, song.kit, cfg.camera)
 
 
 def solve_poses(req: Request) -> tuple[Path | None, PoseLibrary]:

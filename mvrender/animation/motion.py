@@ -27,12 +27,26 @@ from mvrender.animation.clearance import clear_travel
 from mvrender.animation.events import DrumEvent
 from mvrender.animation.kinematics import forward_kinematics
 from mvrender.animation.kit import Kit
-from mvrender.animation.parts import (board_fraction, hit_points_at, hit_sites, part_world, pedal_level,
-                                      pedal_parts, site_world, struck_parts)
+from mvrender.animation.parts import (
+    board_fraction,
+    hit_points_at,
+    hit_sites,
+    part_world,
+    pedal_level,
+    pedal_parts,
+    site_world,
+    struck_parts,
+)
 from mvrender.animation.poses import PoseLibrary
 from mvrender.animation.secondary import beat_nod, head_follow
-from mvrender.animation.strokes import (ARM_SCRIPT, LEG_SCRIPT, Strokes, build_track, sample_smooth,
-                                        scalar_track)
+from mvrender.animation.strokes import (
+    ARM_SCRIPT,
+    LEG_SCRIPT,
+    Strokes,
+    build_track,
+    sample_smooth,
+    scalar_track,
+)
 from mvrender.fsio import atomic_path
 
 EVENT_DTYPE = np.dtype([("time_s", "f8"), ("type", "U16"), ("limb", "U2"), ("velocity", "f4")])
@@ -158,7 +172,7 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     site_names, site_at = site_world(kit, sk, joint_world, moving, sites)
     return Motion(frame_times=times, joint_names=np.array(sk.names), joint_world=joint_world,
                   part_names=np.array(part_names), part_world=parts, site_names=np.array(site_names),
-                  site_world=site_at, events=_event_table(perf))
+                  site_world=site_at, events=event_table(perf))
 
 
 def _limb_angles(angles: np.ndarray, played: _Played, kit: Kit, lib: PoseLibrary, hat: _HiHat,
@@ -237,7 +251,7 @@ def _head_and_nod(angles: np.ndarray, played: _Played, perf: Performance, lib: P
     angles[sk.index("neck"), 0] = neck_pitch + beat_nod(perf.beats, perf.beat_strength, times)
 
 
-def _event_table(perf: Performance) -> np.ndarray:
+def event_table(perf: Performance) -> np.ndarray:
     """The played events as the Motion's structured array (EVENT_DTYPE), one row each."""
     events = np.zeros(len(perf.events), dtype=EVENT_DTYPE)
     events["time_s"] = [e.time_s for e in perf.events]

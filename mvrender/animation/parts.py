@@ -14,8 +14,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvrender.animation.kinematics import transform_points
-from mvrender.animation.kit import (BEATER_LENGTH, BEATER_RADIUS, BEATER_REST_DEG, FOOT_BALL_ON_BOARD,
-                                    FOOTBOARD_DOWN_DEG, FOOTBOARD_UP_DEG, Kit, _rigid)
+from mvrender.animation.kit import (
+    BEATER_LENGTH,
+    BEATER_RADIUS,
+    BEATER_REST_DEG,
+    FOOT_BALL_ON_BOARD,
+    FOOTBOARD_DOWN_DEG,
+    FOOTBOARD_UP_DEG,
+    Kit,
+    _rigid,
+)
 from mvrender.animation.poses import FOOT_LIFT
 from mvrender.animation.secondary import cymbal_angles
 from mvrender.animation.skeleton import Skeleton

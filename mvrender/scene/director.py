@@ -29,14 +29,6 @@ FILL_TYPES = TOM_TYPES + ("SNARE", "RIM", "SIDESTICK")
 TIMEKEEPING = ("HIHATCLOSED", "HIHATOPEN", "RIDE", "RIDEBELL", "COWBELL")
 
 
-def events_array(performance) -> np.ndarray:
-    """The Motion's ``events`` structured array, built from a Performance."""
-    out = np.zeros(len(performance.events), dtype=EVENT_DTYPE)
-    for i, (e, limb) in enumerate(zip(performance.events, performance.limbs)):
-        out[i] = (e.time_s, e.type, limb, e.velocity01)
-    return out
-
-
 # -- musical moments -----------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Fill:
