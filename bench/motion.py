@@ -21,7 +21,7 @@ from mvrender.animation.midi import read_midi
 from mvrender.animation.perform import animate, frame_times, read_performance
 from mvrender.animation.pose_files import pose_library
 
-CORPUS = Path(__file__).resolve().parents[1].parent / "shared" / "corpus"
+CORPUS = Path(__file__).resolve().parents[1] / "tests" / "data" / "corpus"
 
 
 ROUNDS = 7   # each side is timed this many times, alternating, and the best of each is kept

@@ -17,7 +17,7 @@ from mvrender.animation.midi import MidiRead, load_note_map, read_midi
 from mvrender.errors import KitError, MidiError
 
 NOTE_MAP = load_note_map()
-CORPUS = Path(__file__).resolve().parents[2].parent / "shared" / "corpus"
+CORPUS = Path(__file__).resolve().parents[1] / "data" / "corpus"   # vendored, with its licences
 
 
 # ---------------------------------------------------------------- fixtures
@@ -316,7 +316,6 @@ TRICKY = {
 }
 
 
-@pytest.mark.skipif(not CORPUS_FILES, reason="shared corpus not found")
 @pytest.mark.parametrize("path", CORPUS_FILES, ids=lambda p: p.name)
 def test_corpus_file_reads_or_refuses_in_one_line(path):
     try:
@@ -342,7 +341,6 @@ def test_corpus_file_reads_or_refuses_in_one_line(path):
         assert r.hihat_pedal.shape[0] > 0 and r.meter_known
 
 
-@pytest.mark.skipif(not CORPUS_FILES, reason="shared corpus not found")
 def test_corpus_specific_outcomes():
     tricky = CORPUS / "tricky"
     gs = read(tricky / "js_test-sysex-gs-40-1x-15-drum-part-change.mid")

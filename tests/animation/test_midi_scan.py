@@ -26,8 +26,8 @@ from mvrender.errors import MidiError
 NOTE_MAP = load_note_map()
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
-CORPUS = ROOT.parent / "shared" / "corpus"
-REAL_FILES = sorted(DATA.glob("**/*.mid")) or sorted(CORPUS.glob("**/*.mid"))   # ([] where neither is)
+CORPUS = DATA / "corpus"   # vendored, with its licences
+REAL_FILES = sorted(CORPUS.glob("**/*.mid"))
 EOT = b"\x00\xFF\x2F\x00"
 NEVER = 1 << 62        # a SCAN_MIN_BYTES no track reaches: every track is decoded event by event
 DRUM_NOTES = (35, 36, 38, 40, 42, 44, 46, 49, 51, 53, 57, 22, 26, 99)   # 22/26: TD-11; 99: not mapped
@@ -377,7 +377,6 @@ def test_scanner_reads_four_byte_delta_times():
 
 # ---------------------------------------------------------------- real files
 
-@pytest.mark.skipif(not REAL_FILES, reason="no tests/data and no shared corpus")
 @pytest.mark.parametrize("path", REAL_FILES, ids=lambda p: p.name)
 def test_real_file_reads_the_same_with_and_without_the_scanner(path):
     fast, slow = parse_both(path)
@@ -385,7 +384,6 @@ def test_real_file_reads_the_same_with_and_without_the_scanner(path):
     assert_same_read(*read_both(path))
 
 
-@pytest.mark.skipif(not REAL_FILES, reason="no tests/data and no shared corpus")
 def test_scanner_decodes_the_long_real_tracks(monkeypatch):
     """Not a vacuous comparison: the scanner itself decodes long tracks of the real files."""
     scanned = count_scanned(monkeypatch)

@@ -10,7 +10,7 @@ from mvrender.animation.perform import animate, frame_times, read_performance
 from mvrender.animation.pose_files import pose_library
 from mvrender.errors import MvrenderError
 
-CORPUS = Path(__file__).resolve().parents[2].parent / "shared" / "corpus"
+CORPUS = Path(__file__).resolve().parents[1] / "data" / "corpus"   # vendored, with its licences
 FILES = sorted(CORPUS.glob("**/*.mid")) if CORPUS.exists() else []
 CONTACT_TOLERANCE = 5e-3   # metres (the product's promise; the goal is 2 mm)
 
@@ -77,8 +77,6 @@ def test_corpus_contacts(path, kit, lib):
 
 def test_motion_contract_shapes(kit, lib, tmp_path):
     path = CORPUS / "real_drums" / "gmd_drummer1_session1_53_jazz_125_fill_4-4.mid"
-    if not path.exists():
-        pytest.skip("corpus missing")
     reading = read_performance(path, kit)
     times = frame_times(reading.performance.duration_s, 30.0)
     m = animate(reading, kit, times, lib)

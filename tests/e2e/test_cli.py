@@ -13,7 +13,7 @@ from mvrender.video.mux import probe_video
 REPO = Path(__file__).resolve().parents[2]
 DEMO_MID = REPO / "demo" / "demo.mid"
 DEMO_WAV = REPO / "demo" / "demo.wav"
-CORPUS = REPO.parent / "shared" / "corpus"
+CORPUS = REPO / "tests" / "data" / "corpus"   # vendored, with its licences
 TINY = ["--set", "render.width=64", "--set", "render.height=36", "--set", "render.spp=2",
         "--set", "render.detail=0.5", "--quiet"]
 
@@ -81,8 +81,6 @@ def _one_line_error(r, *needles):
 ])
 def test_bad_midi_one_line_exit_2_no_output(tmp_path, name, needle):
     path = CORPUS / "tricky" / name
-    if not path.exists():
-        pytest.skip("corpus missing")
     out = tmp_path / "x.mp4"
     r = mvrender("render", path, "-o", out, *TINY)
     _one_line_error(r, name)
