@@ -1,9 +1,10 @@
 """Read a Standard MIDI File into drum events, in seconds.
 
 Chunks are split here (unknown chunk types are skipped, as the SMF specification says); track events
-are decoded one by one with mido's message helpers, so every problem can name its byte offset. Long
-tracks are first decoded vectorised (``_scan_track``), which leaves anything unusual, every error
-included, to the event-by-event decoder: the results, warnings and errors are the same either way.
+are decoded one by one (meta events with mido's helper), so every problem can name its byte offset.
+Tracks of ``SCAN_MIN_BYTES`` or more are first decoded vectorised (``_scan_track``), which leaves
+anything unusual, every error included, to the event-by-event decoder: the results, warnings and
+errors are the same either way (tests/animation/test_midi_scan.py).
 Ticks become seconds once, here, through the merged tempo map (or directly for SMPTE division);
 nothing downstream sees ticks. Channels are reported 1-based, times in seconds, velocities in 0..1.
 
@@ -104,7 +105,7 @@ class MidiRead:
     duration_s: float                                     # end of the chosen part (last event / end of track)
     tempo_changes: tuple[tuple[float, float], ...]        # (time_s, bpm); first at 0.0
     time_signatures: tuple[tuple[float, int, int], ...]   # (time_s, numerator, denominator); first at 0.0
-    beats: np.ndarray                                     # (B,) float64 s; compound x/8 meters beat in dotted quarters
+    beats: np.ndarray                                     # (B,) float64 s (x/8 compound: dotted quarters)
     downbeats: np.ndarray                                 # (D,) float64 s, every bar start
     meter_known: bool                                     # the file had a tempo or time-signature event
     hihat_pedal: np.ndarray                               # (K, 2) float64: time_s, openness 0..1 (CC4)
@@ -124,7 +125,7 @@ class _Track:
     index: int
     name: str = ""
     end_tick: int = 0
-    notes: np.ndarray = field(default_factory=lambda: _rows([], 6))  # (N, 6) key, channel0, note, velocity > 0
+    notes: np.ndarray = field(default_factory=lambda: _rows([], 6))  # (N, 6) key, channel0, note, velocity>0
     cc4: np.ndarray = field(default_factory=lambda: _rows([], 5))    # (N, 5) key, channel0, value
     tempos: list = field(default_factory=list)    # (key, microseconds per quarter)
     meters: list = field(default_factory=list)    # (key, numerator, denominator)
@@ -165,7 +166,8 @@ def read_midi(path, note_map: Mapping[int, str], *, td11_overrides: Mapping[int,
             parts = [(tracks, picked, "track")]
         elif sequence is not None:
             if not 0 <= sequence < len(tracks):
-                raise MidiError(f"must be in 0..{len(tracks) - 1}, got {sequence}", path=path, field="sequence")
+                raise MidiError(f"must be in 0..{len(tracks) - 1}, got {sequence}", path=path,
+                                field="sequence")
             parts = [([tracks[sequence]], [tracks[sequence]], "sequence")]
         else:
             parts = [([t], [t], "sequence") for t in picked]
@@ -198,12 +200,13 @@ def _parse_file(path: str, log) -> tuple[int, int, list[_Track]]:
         raise MidiError(f"not a Standard MIDI File: no 'MThd' header at byte 0 (starts with {data[:8]!r})",
                         path=path)
     if len(data) < 14:
-        raise MidiError(f"MThd header cut off: the file has {len(data)} bytes, the header needs 14", path=path)
+        raise MidiError(f"MThd header cut off: the file has {len(data)} bytes, the header needs 14",
+                        path=path)
     hlen = int.from_bytes(data[4:8], "big")
     fmt, ntracks, division = struct.unpack(">HHH", data[8:14])
     if hlen < 6 or fmt > 2:
-        raise MidiError(f"bad MThd header (length {hlen}, format {fmt}); allowed length >= 6, format 0, 1 or 2",
-                        path=path)
+        raise MidiError(f"bad MThd header (length {hlen}, format {fmt}); allowed length >= 6, "
+                        "format 0, 1 or 2", path=path)
     if division & 0x8000:
         fps, tpf = (division >> 8) - 256, division & 0xFF
         if fps not in SMPTE_FPS or tpf == 0:
@@ -302,8 +305,9 @@ def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: s
                 elif kind in (0x03, 0x51, 0x58):
                     _meta(tr, (tick, index, n), kind, payload, base + start, log)
             else:
-                raise MidiError(f"illegal status byte 0x{byte:02X} at byte {base + at} (track {index}); a MIDI "
-                                "file allows only channel messages, F0/F7 sysex and FF meta events", path=path)
+                raise MidiError(f"illegal status byte 0x{byte:02X} at byte {base + at} (track {index}); "
+                                "a MIDI file allows only channel messages, F0/F7 sysex and FF meta events",
+                                path=path)
         except IndexError:
             if not cut:
                 raise MidiError(f"event at byte {base + start} runs past the end of track {index}'s chunk "
@@ -319,11 +323,53 @@ def _scan_track(data: bytes, pos: int, end: int, index: int, log) -> _Track | No
     anything this does not handle: an error or a cut-off event anywhere, running status after a
     program change or channel pressure (one data byte), or a number longer than 4 bytes.
 
-    The one sequential part is finding where each event starts: the length that an event starting at
-    a byte would have is worked out for all bytes at once (0 for meta and sysex events, whose lengths
-    are read one by one in :func:`_special_event`), then a short loop hops from event to event.
+    The one sequential part is finding where each event starts (:func:`_event_starts`); the channel
+    messages are then decoded all at once (:func:`_channel_messages`), the meta and sysex events one
+    by one.
     """
     body = data[pos:end]
+    starts = _event_starts(body)
+    if starts is None:
+        return None
+    u, dlen, first, ev_at, special = starts
+    decoded = _channel_messages(u, dlen, first, ev_at)
+    if decoded is None:
+        return None
+    tick, status, d0, d1, channel = decoded
+    n = len(ev_at)
+    kind = status & 0xF0
+    number = np.arange(1, n + 1)
+    is_note = np.flatnonzero(channel & (kind == 0x90) & (d1 > 0))
+    is_cc4 = np.flatnonzero(channel & (kind == 0xB0) & (d0 == 4))
+    tr = _Track(index, end_tick=int(tick[-1]) if n else 0,
+                notes=np.stack([tick[is_note], np.full(len(is_note), index), number[is_note],
+                                status[is_note] & 0x0F, d0[is_note], d1[is_note]], axis=1, dtype=np.int64),
+                cc4=np.stack([tick[is_cc4], np.full(len(is_cc4), index), number[is_cc4],
+                              status[is_cc4] & 0x0F, d1[is_cc4]], axis=1, dtype=np.int64))
+    if special:
+        where = np.searchsorted(ev_at, [ev[0] for ev in special]).tolist()
+        for k, (start, status_byte, meta_type, payload) in zip(where, special):
+            key = (int(tick[k]), index, k + 1)
+            if status_byte != 0xFF:
+                _sysex(tr, key, status_byte, payload)
+            elif meta_type in (0x03, 0x51, 0x58):
+                _meta(tr, key, meta_type, payload, pos + start, log)
+    return tr
+
+
+def _event_starts(body: bytes):
+    """Where every event of an MTrk body starts, or None if one is out of the ordinary (see
+    :func:`_scan_track`). The length that an event starting at a byte would have is worked out for
+    all bytes at once (0 for meta and sysex events, whose lengths are read one by one in
+    :func:`_special_event`), then a short loop hops from event to event.
+
+    Returns (u, dlen, first, ev_at, special):
+    u       : (size + 8,) uint8, the body and 8 zeros (events that read past the end overrun into them)
+    dlen    : (size,) uint8, the length of the delta time that would start at each byte (1 … 4)
+    first   : (size,) uint8, the byte after that delta time (a status or the first data byte)
+    ev_at   : (n,) int, each event's first byte, in order
+    special : the meta and sysex events, (start, status byte, meta type or None, payload), in order
+    """
     size = len(body)
     u = np.frombuffer(body + bytes(8), dtype=np.uint8)    # zeros past the end: such events overrun
     hi = u >= 0x80
@@ -360,9 +406,15 @@ def _scan_track(data: bytes, pos: int, end: int, index: int, log) -> _Track | No
             break
     if at > size:                                          # the last event runs past the chunk
         return None
+    return u, dlen, first, np.frombuffer(starts, dtype=np.bool_).nonzero()[0], special
 
-    ev_at = np.frombuffer(starts, dtype=np.bool_).nonzero()[0]
-    n = len(ev_at)
+
+def _channel_messages(u: np.ndarray, dlen: np.ndarray, first: np.ndarray, ev_at: np.ndarray):
+    """The n events at ``ev_at`` (see :func:`_event_starts`) decoded all at once → (tick, status, d0, d1,
+    channel), each (n,): the absolute tick (int64), the channel status in effect (running status
+    included), the two data bytes (d1 = 0 for a one-byte message), and whether the event is a channel
+    message (status and data bytes mean nothing where it is not). None for a data byte with no running
+    status, running status after a one-data-byte message, or a status byte inside a channel message."""
     dl = dlen[ev_at]
     delta = u[ev_at].astype(np.int64) & 0x7F
     for k in (1, 2, 3):
@@ -388,24 +440,7 @@ def _scan_track(data: bytes, pos: int, end: int, index: int, log) -> _Track | No
     channel = explicit | running
     if (channel & ((d0 | d1) >= 0x80)).any():             # a status byte inside a channel message
         return None
-
-    number = np.arange(1, n + 1)
-    is_note = np.flatnonzero(channel & (kind == 0x90) & (d1 > 0))
-    is_cc4 = np.flatnonzero(channel & (kind == 0xB0) & (d0 == 4))
-    tr = _Track(index, end_tick=int(tick[-1]) if n else 0,
-                notes=np.stack([tick[is_note], np.full(len(is_note), index), number[is_note],
-                                status[is_note] & 0x0F, d0[is_note], d1[is_note]], axis=1, dtype=np.int64),
-                cc4=np.stack([tick[is_cc4], np.full(len(is_cc4), index), number[is_cc4],
-                              status[is_cc4] & 0x0F, d1[is_cc4]], axis=1, dtype=np.int64))
-    if special:
-        where = np.searchsorted(ev_at, [ev[0] for ev in special]).tolist()
-        for k, (start, status_byte, meta_type, payload) in zip(where, special):
-            key = (int(tick[k]), index, k + 1)
-            if status_byte != 0xFF:
-                _sysex(tr, key, status_byte, payload)
-            elif meta_type in (0x03, 0x51, 0x58):
-                _meta(tr, key, meta_type, payload, pos + start, log)
-    return tr
+    return tick, status, d0, d1, channel
 
 
 def _special_event(body: bytes, start: int):
@@ -444,7 +479,8 @@ def _varlen(body: bytes, at: int, base: int, index: int, path: str) -> tuple[int
         value = (value << 7) | (byte & 0x7F)
         if byte < 0x80:
             return value, at + i + 1
-    raise MidiError(f"variable-length number longer than 4 bytes at byte {base + at} (track {index})", path=path)
+    raise MidiError(f"variable-length number longer than 4 bytes at byte {base + at} (track {index})",
+                    path=path)
 
 
 def _meta(tr: _Track, key, kind: int, body: bytes, at: int, log):
@@ -549,6 +585,31 @@ def _merged(tracks: list[_Track], attr: str):
     return sorted(e for t in tracks for e in getattr(t, attr))
 
 
+def _drum_part(context: list[_Track], drum_channel: int | None):
+    """A filter of note or CC rows (key, channel0, ...) to those played on a drum part, in order: on
+    ``drum_channel`` (1-based) if given, else on channel 10 and the channels that GS drum-part SysEx
+    in the ``context`` tracks make drum parts, from their key on (a GS reset or GM System On undoes
+    them)."""
+    switch_keys = {c: [(-1,)] for c in range(16)}         # per channel: from which key on ...
+    switch_drum = {c: [c == GM_DRUM_CHANNEL] for c in range(16)}   # ... it is a drum part
+    for key, ch, drum in _merged(context, "drum_parts"):
+        for c in range(16) if ch is None else [ch]:
+            switch_keys[c].append(key)
+            switch_drum[c].append(drum if ch is not None else c == GM_DRUM_CHANNEL)
+
+    def on_drums(rows: np.ndarray) -> np.ndarray:
+        if drum_channel is not None:
+            keep = rows[:, 3] == drum_channel - 1
+        elif all(len(keys) == 1 for keys in switch_keys.values()):   # no drum-part SysEx
+            keep = rows[:, 3] == GM_DRUM_CHANNEL
+        else:
+            keep = np.array([switch_drum[c][bisect_right(switch_keys[c], (t, i, n)) - 1]
+                             for t, i, n, c in rows[:, :4].tolist()], dtype=bool).reshape(-1)
+        return rows if keep.all() else rows[keep]
+
+    return on_drums
+
+
 def _read_part(path, context: list[_Track], chosen: list[_Track], division: int, note_map, td11,
                drum_channel, label: str, log) -> MidiRead:
     """Read drum events from ``chosen`` tracks, with tempo, meter and SysEx from ``context`` tracks."""
@@ -560,24 +621,7 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
     seconds = (lambda tick: tick * tick_s) if smpte else (lambda tick: float(tmap.q_to_s(tick / division)))
     quarters = (lambda tick: float(tmap.s_to_q(tick * tick_s))) if smpte else (lambda tick: tick / division)
 
-    switch_keys = {c: [(-1,)] for c in range(16)}         # per channel: from which key on ...
-    switch_drum = {c: [c == GM_DRUM_CHANNEL] for c in range(16)}   # ... it is a drum part
-    for key, ch, drum in _merged(context, "drum_parts"):
-        for c in range(16) if ch is None else [ch]:
-            switch_keys[c].append(key)
-            switch_drum[c].append(drum if ch is not None else c == GM_DRUM_CHANNEL)
-
-    def on_drums(rows: np.ndarray) -> np.ndarray:
-        """The rows (key, channel0, ...) played on a drum part, in order."""
-        if drum_channel is not None:
-            keep = rows[:, 3] == drum_channel - 1
-        elif all(len(keys) == 1 for keys in switch_keys.values()):   # no drum-part SysEx
-            keep = rows[:, 3] == GM_DRUM_CHANNEL
-        else:
-            keep = np.array([switch_drum[c][bisect_right(switch_keys[c], (t, i, n)) - 1]
-                             for t, i, n, c in rows[:, :4].tolist()], dtype=bool).reshape(-1)
-        return rows if keep.all() else rows[keep]
-
+    on_drums = _drum_part(context, drum_channel)
     hits = on_drums(_merged(chosen, "notes"))
     twin = _doubles(hits)
     doubles, hits = int(twin.sum()), hits[~twin] if twin.any() else hits
@@ -595,7 +639,8 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
         log(f"removed {doubles} double events (same channel, time, note and velocity)")
     if unmapped:
         listed = ", ".join(f"{n}x{c}" for n, c in sorted(unmapped.items()))
-        log(f"{sum(unmapped.values())} note-ons not in the {name} note map were skipped (note x count: {listed})")
+        log(f"{sum(unmapped.values())} note-ons not in the {name} note map were skipped "
+            f"(note x count: {listed})")
 
     cc = on_drums(_merged(chosen, "cc4"))
     cc_ticks = cc[:, 0].astype(np.float64)
@@ -651,7 +696,8 @@ def _drum_events(hits: np.ndarray, secs: np.ndarray, table: Mapping[int, str]) -
 
 
 def _nothing_to_play(path: str, read: MidiRead, tracks: list[_Track], drum_channel, fmt: int) -> MidiError:
-    where = f"channel {drum_channel or 10}" + (f" in {len(tracks)} sequence(s) of SMF type 2" if fmt == 2 else "")
+    where = f"channel {drum_channel or 10}" + (
+        f" in {len(tracks)} sequence(s) of SMF type 2" if fmt == 2 else "")
     if read.unmapped:
         listed = ", ".join(f"{n}x{c}" for n, c in read.unmapped.items())
         return MidiError(f"no percussion notes in the {read.note_map_name} note map on {where} "
