@@ -44,7 +44,8 @@ def _checker(lib: PoseLibrary, kit: Kit) -> _Checker:
         names = [kit.events[t].piece for t in types] + [""]
         codes = solver.piece_codes(names)
         unknown = sorted({n for n, c in zip(names, codes) if c < 0})
-        codes = np.array([c if c >= 0 else -2 - unknown.index(n) for n, c in zip(names, codes)], dtype=np.int64)
+        codes = np.array([c if c >= 0 else -2 - unknown.index(n) for n, c in zip(names, codes)],
+                         dtype=np.int64)
         cached = _Checker(kit, solver, {t: i for i, t in enumerate(types)} | {"": len(types)}, codes)
         lib._clearance_checker = cached
     return cached
@@ -82,8 +83,8 @@ def clear_travel(track: Track, limb: str, lib: PoseLibrary, kit: Kit) -> int:
         # the piece struck at a segment's end may be touched; travel touches none
         kind, first, last = track.kinds[pending], pieces[pending], pieces[pending + 1]
         allowed = np.where(kind == DOWN_SEG, last, np.where((kind == UP_SEG) | (first == last), first, none))
-        sunk = checker.solver.path_sinks(limb, track.poses[pending], track.poses[pending + 1], track.lift[pending],
-                                         _EASE, _BUMP, allowed, TRAVEL_DEPTH)
+        sunk = checker.solver.path_sinks(limb, track.poses[pending], track.poses[pending + 1],
+                                         track.lift[pending], _EASE, _BUMP, allowed, TRAVEL_DEPTH)
         bad_seg = sunk.any(axis=1)
         if extra > 0:
             raised += int((~bad_seg).sum())

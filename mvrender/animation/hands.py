@@ -175,7 +175,8 @@ def assign_limbs(events: Sequence[DrumEvent], kit: Kit, method: str = "optimal")
     dropped: list[tuple[int, str]] = []
     hands: list[_Ev] = []
     feet: list[_Ev] = []
-    kinds: dict[str, tuple] = {}   # event type → (kit type or None, is a hand event, allowed, pref, minTimeGap)
+    # event type → (kit type or None, is a hand event, allowed, pref, minTimeGap)
+    kinds: dict[str, tuple] = {}
     for i, e in enumerate(events):
         kind = kinds.get(e.type)
         if kind is None:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-FRAME_BLOCK = 2000   # frames solved together: their work stays in cache (no power of two: rows a page apart alias)
+FRAME_BLOCK = 2000   # frames solved together: their work stays in cache (no power of two: rows a page
+                     # apart alias)
 
 
 def euler_matrices(angles_deg: np.ndarray) -> np.ndarray:
@@ -117,5 +118,6 @@ def transform_points(matrices: np.ndarray, points: np.ndarray) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     if points.ndim == 1:  # one point for all: a sum of the matrices' columns
         x, y, z = points
-        return matrices[..., :3, 0] * x + matrices[..., :3, 1] * y + matrices[..., :3, 2] * z + matrices[..., :3, 3]
+        return (matrices[..., :3, 0] * x + matrices[..., :3, 1] * y + matrices[..., :3, 2] * z
+                + matrices[..., :3, 3])
     return (matrices[..., :3, :3] @ points[..., None])[..., 0] + matrices[..., :3, 3]

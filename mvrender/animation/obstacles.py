@@ -19,7 +19,8 @@ from mvrender.animation.skeleton import Skeleton
 NEAR_MARGIN = 1e-4          # metres added to the bounds of Obstacles.near, for rounding
 NEAR_BLOCK = 1024           # points per matrix product in Obstacles.near: products this thin stay on one
                             # BLAS thread, far cheaper than waking a thread pool (on a busy machine above all)
-SHELL_LIPSCHITZ = 1.5       # metres a shell's distance may change per metre the point moves (Obstacles.lipschitz)
+SHELL_LIPSCHITZ = 1.5       # metres a shell's distance may change per metre the point moves
+                            # (Obstacles.lipschitz)
 
 
 class Scratch:
@@ -163,11 +164,11 @@ class Obstacles:
         quadratic that is negative where its test passes. All radii carry NEAR_MARGIN, for rounding.
 
         Rows 0..C+K-1, the first test: for each cylinder or shell (axis through c along the unit n,
-        outer radius R) |q|² − (q·n)² − (R + r)² with q = p − c (the squared distance to the axis line
-        less the reach's), and for each capsule |p − c|² − (R + r)² for its bounding sphere (c, R).
-        Rows C+K.., the second: for each cylinder or shell ((p − c)·n − mid)² − (half + r)² for its slab
-        (middle ``mid`` along the axis, half height ``half``), and for each capsule (axis from a along the
-        unit u, radius ρ) |q|² − (q·u)² − (ρ + r)² with q = p − a.
+        outer radius R) |q|² − (q·n)² − (R + r)² with q = p − c (the squared distance to the axis
+        line less the reach's), and for each capsule |p − c|² − (R + r)² for its bounding sphere
+        (c, R). Rows C+K.., the second: for each cylinder or shell ((p − c)·n − mid)² − (half + r)²
+        for its slab (middle ``mid`` along the axis, half height ``half``), and for each capsule (axis
+        from a along the unit u, radius ρ) |q|² − (q·u)² − (ρ + r)² with q = p − a.
         """
         def to_line(a, u, rho):   # |p − a|² − ((p − a)·u)² − (rho + r)², u unit
             beta = np.einsum("kj,kj->k", a, u)
@@ -237,5 +238,6 @@ def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
     for side in ("L", "R"):
         cap.append((at(f"hip.{side}"), at(f"knee.{side}"), 0.085 * k, ""))
     col = lambda rows, i: np.array([r[i] for r in rows], dtype=np.float64)  # noqa: E731
-    return Obstacles(col(cyl, 0), col(cyl, 1), col(cyl, 2), col(cyl, 3), col(cyl, 4), tuple(r[5] for r in cyl),
+    return Obstacles(col(cyl, 0), col(cyl, 1), col(cyl, 2), col(cyl, 3), col(cyl, 4),
+                     tuple(r[5] for r in cyl),
                      col(cap, 0), col(cap, 1), col(cap, 2), tuple(r[3] for r in cap))

@@ -1,4 +1,5 @@
-"""Secondary motion: cymbal vibration, pedals and hi-hat, head follow and the nod on the beat."""
+"""Secondary motion: cymbal vibration, head follow and the nod on the beat (the pedals and the hi-hat
+follow the feet in motion.py and parts.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from mvrender.animation.strokes import sample_smooth, scalar_track
 
 def cymbal_angles(hit_times: np.ndarray, velocities: np.ndarray, t: np.ndarray,
                   eta: float, alpha_max_deg: float, beta: float) -> np.ndarray:
-    """Vibration angle(t) = η^(t−t₀) · α_max · vel · sin(β (t−t₀)) of the most recent hit (fig. 9).
+    """Vibration angle(t) = η^(t−t₀) · α_max · vel · sin(β (t−t₀)) of the most recent hit
+    (fig. 9).
 
     A new hit overrides what is left of the previous vibration. Degrees, (T,).
     """

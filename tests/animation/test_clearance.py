@@ -109,8 +109,10 @@ def test_sinks_along_paths_finds_what_the_full_penetration_finds(kit_name, profi
         poses = np.array([p.angles for (lb, _), p in (*lib.down.items(), *lib.up.items()) if lb == limb])
         a, b = poses[rng.integers(0, len(poses), 150)], poses[rng.integers(0, len(poses), 150)]
         lift = rng.uniform(-0.2, 1.0, (150, 1, 1)) * (poses[rng.integers(0, len(poses), 150)] - a)
-        ease, bump = TRAVEL_CHECKS * TRAVEL_CHECKS * (3 - 2 * TRAVEL_CHECKS), 4 * TRAVEL_CHECKS * (1 - TRAVEL_CHECKS)
-        chain_angles = a[:, None] + (b - a)[:, None] * ease[:, None, None] + lift[:, None] * bump[:, None, None]
+        ease = TRAVEL_CHECKS * TRAVEL_CHECKS * (3 - 2 * TRAVEL_CHECKS)
+        bump = 4 * TRAVEL_CHECKS * (1 - TRAVEL_CHECKS)
+        chain_angles = (a[:, None] + (b - a)[:, None] * ease[:, None, None]
+                        + lift[:, None] * bump[:, None, None])
         chain_angles = chain_angles.reshape(-1, 4, 3)
         path_targets = rng.choice(pieces, 150)
         targets = np.repeat(path_targets, len(TRAVEL_CHECKS))
@@ -153,7 +155,8 @@ def _reference_clear_travel(track, limb, lib, kit):
         poses = a[:, None] + (b - a)[:, None] * s[None, :, None, None] + \
             track.lift[pending][:, None] * bump[None, :, None, None]
         allowed = [pieces[k + 1] if track.kinds[k] == DOWN_SEG else
-                   pieces[k] if track.kinds[k] == UP_SEG or pieces[k] == pieces[k + 1] else "" for k in pending]
+                   pieces[k] if track.kinds[k] == UP_SEG or pieces[k] == pieces[k + 1] else ""
+                   for k in pending]
         world = forward_kinematics(sk.parents, sk.offsets, _full_angles(lib, limb, poses.reshape(-1, 4, 3)))
         sunk = solver.penetration(limb, world, np.repeat(allowed, len(u))).max(axis=1) > TRAVEL_DEPTH
         bad_seg = sunk.reshape(len(pending), len(u)).any(axis=1)
@@ -223,7 +226,8 @@ def test_a_library_shipped_to_a_worker_computes_the_same_motion():
         elif hasattr(obj, "__dict__"):
             freeze(vars(obj), seen)
 
-    kit2, lib2 = pickle.loads(pickle.dumps((kit, lib)))     # one job: the library's cached checker keeps its kit
+    kit2, lib2 = pickle.loads(pickle.dumps((kit, lib)))     # one job: the library's cached checker keeps
+                                                            # its kit
     freeze(lib2, set())
     there = animate(reading, kit2, times, lib2)
     np.testing.assert_array_equal(here.joint_world, there.joint_world)

@@ -31,7 +31,8 @@ def test_euler_convention_and_orthonormal():
 def test_transform_points_batch():
     m = np.repeat(np.eye(4)[None], 4, axis=0)
     m[:, :3, 3] = np.arange(12).reshape(4, 3)
-    np.testing.assert_allclose(transform_points(m, np.array([1.0, 1.0, 1.0])), np.arange(12).reshape(4, 3) + 1)
+    np.testing.assert_allclose(transform_points(m, np.array([1.0, 1.0, 1.0])),
+                               np.arange(12).reshape(4, 3) + 1)
 
 
 def _reference_fk(parents, offsets, angles):

@@ -1,4 +1,5 @@
-"""The four kits and the drummer profiles: IK poses on target, collision-free, the lefty mirror, edits kept."""
+"""The four kits and the drummer profiles: IK poses on target, collision-free, the lefty mirror, edits
+kept."""
 
 import re
 import shutil
@@ -32,7 +33,8 @@ def _effector(lib, limb, angles_chain):
     a[lib.chain_indices(limb)] = angles_chain
     world = forward_kinematics(sk.parents, sk.offsets, a[None])[0]
     if limb in ("L", "R"):
-        return transform_points(world[sk.index(f"grip.{limb}")], np.array([0.0, -sk.proportions.stick_tip, 0.0]))
+        return transform_points(world[sk.index(f"grip.{limb}")],
+                                np.array([0.0, -sk.proportions.stick_tip, 0.0]))
     return world[sk.index(f"toe.{'L' if limb == 'LF' else 'R'}"), :3, 3]
 
 
@@ -50,7 +52,8 @@ def test_every_down_pose_lands_on_its_hit_point(kit_name, profile_name):
         sk = lib.skeleton
         for j, name in enumerate(chain_of(limb)):  # joint limits
             lo, hi = sk.lower[sk.index(name)], sk.upper[sk.index(name)]
-            assert np.all(pose.angles[j] >= lo - 1e-6) and np.all(pose.angles[j] <= hi + 1e-6), (limb, t, name)
+            assert np.all(pose.angles[j] >= lo - 1e-6), (limb, t, name)
+            assert np.all(pose.angles[j] <= hi + 1e-6), (limb, t, name)
 
 
 @pytest.mark.slow
@@ -87,7 +90,8 @@ def test_travel_check_finds_what_the_full_penetration_finds(kit_name):
         angles = np.repeat(lib.base[None], len(chain_angles), axis=0)
         angles[:, chain] = chain_angles
         targets = rng.choice(pieces, len(chain_angles))
-        depth = solver.penetration(limb, forward_kinematics(sk.parents, sk.offsets, angles), targets).max(axis=1)
+        world = forward_kinematics(sk.parents, sk.offsets, angles)
+        depth = solver.penetration(limb, world, targets).max(axis=1)
         for limit in (0.0, 0.004, 0.03):
             sunk = solver.sinks(limb, chain_angles, targets, limit)
             assert 0 < sunk.sum() < len(sunk)

@@ -124,7 +124,8 @@ def test_running_status_also_across_a_meta_event(tmp_path):
 
 
 def test_double_events_removed_and_counted(tmp_path):
-    track = [on(36), on(36), on(36, vel=90), on(38, 480), mido.Message("note_on", channel=9, note=38, velocity=100)]
+    track = [on(36), on(36), on(36, vel=90), on(38, 480),
+             mido.Message("note_on", channel=9, note=38, velocity=100)]
     with pytest.warns(RuntimeWarning, match="removed 2 double events"):
         r = read_midi(save(tmp_path, track), NOTE_MAP)
     assert r.doubles_removed == 2
@@ -164,7 +165,8 @@ def test_drum_channel_and_track_selection(tmp_path):
     assert r.drum_channel == 4 and [e.type for e in r.events] == ["COWBELL"] and r.track == "track 1 'Perc'"
     assert read(path, track="perc", drum_channel=4).track == "track 1 'Perc'"
     assert [e.note for e in read(path, track=2).events] == [36]
-    with pytest.raises(MidiError, match=r"song\.mid: track: no track 'Drums' \(tracks: 0 'Piano', 1 'Perc', 2\)"):
+    with pytest.raises(MidiError,
+                       match=r"song\.mid: track: no track 'Drums' \(tracks: 0 'Piano', 1 'Perc', 2\)"):
         read(path, track="Drums")
     with pytest.raises(MidiError, match=r"drum_channel: must be in 1\.\.16, got 0"):
         read(path, drum_channel=0)
@@ -184,12 +186,15 @@ def test_td11_overrides_apply_when_edge_notes_appear(tmp_path):
         td = read_midi(save(tmp_path, [on(40), on(58, 10), on(55, 10), on(22, 10), on(26, 10)]), NOTE_MAP)
     assert td.note_map_name == "td11"
     assert [e.type for e in td.events] == ["RIM", "FLOORTOM", "CRASH", "HIHATCLOSED", "HIHATOPEN"]
-    with pytest.raises(MidiError, match=r"no percussion notes in the gm note map on channel 10 \(unmapped notes: 22x1\)"):
+    unmapped = r"no percussion notes in the gm note map on channel 10 \(unmapped notes: 22x1\)"
+    with pytest.raises(MidiError, match=unmapped):
         read(save(tmp_path, [on(22)], name="plain.mid"), td11_overrides={})          # detection disabled
 
 
 def test_cc4_gives_hihat_openness(tmp_path):
-    cc = lambda v, ch=9, t=0: mido.Message("control_change", channel=ch, control=4, value=v, time=t)  # noqa: E731
+    def cc(v, ch=9, t=0):
+        return mido.Message("control_change", channel=ch, control=4, value=v, time=t)
+
     r = read(save(tmp_path, [on(36), cc(0), cc(127, t=480), cc(64, t=480), cc(5, ch=0, t=0)]))
     np.testing.assert_allclose(r.hihat_pedal, [[0.0, 1.0], [0.5, 0.0], [1.0, 1 - 64 / 127]])
     assert read(save(tmp_path, [on(36)], name="n.mid")).hihat_pedal.shape == (0, 2)
@@ -224,7 +229,8 @@ def test_beats_follow_meter_and_tempo_changes(tmp_path):
     (b"", r"empty file \(0 bytes\); expected a Standard MIDI File starting with 'MThd'"),
     (b"RIFF\x00\x00", r"not a Standard MIDI File: no 'MThd' header at byte 0"),
     (b"MThd\x00\x00\x00\x06\x00", r"MThd header cut off: the file has 9 bytes"),
-    (b"MThd\x00\x00\x00\x06\x00\x01\x00\x00\x00\x60", r"no MTrk chunk found \(the header promises 0 tracks\)"),
+    (b"MThd\x00\x00\x00\x06\x00\x01\x00\x00\x00\x60",
+     r"no MTrk chunk found \(the header promises 0 tracks\)"),
     (b"MThd\x00\x00\x00\x06\x00\x03\x00\x01\x00\x60", r"bad MThd header \(length 6, format 3\)"),
     (b"MThd\x00\x00\x00\x06\x00\x00\x00\x01\x00\x00", r"time division is 0 ticks per quarter note"),
 ])
@@ -240,7 +246,8 @@ def test_event_errors_name_the_byte(tmp_path):
         read(raw(tmp_path, 96, b"\x00\x99\x24\x64\x00\xf4" + EOT))
     with pytest.raises(MidiError, match=r"data byte 0x24 at byte 23 with no running status"):
         read(raw(tmp_path, 96, b"\x00\x24\x64" + EOT))
-    with pytest.raises(MidiError, match=r"event at byte 22 runs past the end of track 0's chunk \(bad track length\)"):
+    with pytest.raises(MidiError,
+                       match=r"event at byte 22 runs past the end of track 0's chunk \(bad track length\)"):
         read(raw(tmp_path, 96, b"\x00\x99\x24", EOT, fmt=1))
 
 
@@ -300,14 +307,16 @@ TRICKY = {
     "js_test-2-tracks-type-1.mid": r"no percussion notes on channel 10 \(notes found on channels 1, 2\)",
     "js_test-2-tracks-type-2.mid": r"no percussion notes on channel 10 in 2 sequence\(s\) of SMF type 2",
     "js_test-all-gm-percussion.mid": 183 - 18,
-    "js_test-corrupt-file-missing-byte.mid": r"no percussion notes on channel 10 \(notes found on channels 1\)",
+    "js_test-corrupt-file-missing-byte.mid":
+        r"no percussion notes on channel 10 \(notes found on channels 1\)",
     "js_test-empty-file.mid": r"empty file \(0 bytes\).*MThd",
     "js_test-empty.mid": r"no percussion notes on channel 10 \(the file has no notes\)",
     "js_test-illegal-message-all.mid": r"illegal status byte 0xF1 at byte 187 \(track 0\)",
     "js_test-non-midi-track.mid": r"no percussion notes on channel 10 \(notes found on channels 1\)",
     "js_test-not-a-midi-file.mid": r"not a Standard MIDI File: no 'MThd' header at byte 0",
     "js_test-note-on-velocity.mid": r"no percussion notes on channel 10 \(notes found on channels 1\)",
-    "js_test-running-status-metaevent.mid": r"no percussion notes on channel 10 \(notes found on channels 1\)",
+    "js_test-running-status-metaevent.mid":
+        r"no percussion notes on channel 10 \(notes found on channels 1\)",
     "js_test-sysex-gs-40-1x-15-drum-part-change.mid": 4,
     "nf_MIDIBadHeaderSMTPE.mid": r"bad SMPTE time division 0xF060 at byte 12",
     "nf_MIDIBadTrackLength.mid": r"no percussion notes on channel 10 \(notes found on channels 1, 2, 3\)",

@@ -58,7 +58,8 @@ def test_contact_exact_and_whip_elbow_leads_wrist_lags():
 
 
 def test_sampled_between_keys_stays_between_key_values():
-    events = [ev(0.5 + 0.125 * i, "SNARE" if i % 3 else "HIGHTOM", vel=0.4 + 0.05 * (i % 7)) for i in range(30)]
+    events = [ev(0.5 + 0.125 * i, "SNARE" if i % 3 else "HIGHTOM", vel=0.4 + 0.05 * (i % 7))
+              for i in range(30)]
     tr = build_track(events, IDLE, 0.1, 0.5, ARM_SCRIPT, lift_travel=False)
     s = tr.sample(np.linspace(0, 5, 2001))
     assert s.min() >= min(tr.poses.min(), 0) - 1e-9
