@@ -76,7 +76,7 @@ def song(n: int, seed: int = 1) -> list[DrumEvent]:
 
 def quality(events, kit, limbs) -> tuple[float, int, int]:
     tb = H._hand_tables(kit)
-    K = tb.D.shape[0] - 1
+    K = tb.dist.shape[0] - 1
     last = [(K, -math.inf), (K, -math.inf)]
     too_fast = crossed = 0
     seq = sorted(((e.time_s, i) for i, e in enumerate(events) if limbs[i] in ("L", "R")))
@@ -85,12 +85,12 @@ def quality(events, kit, limbs) -> tuple[float, int, int]:
         x = H.HAND_NAMES.index(limbs[i])
         b = tb.index[kit.resolve(events[i].type)]
         a, ta = last[x]
-        if t - ta < tb.REQ[a, b] - 1e-9:
+        if t - ta < tb.min_time[a, b] - 1e-9:
             too_fast += 1
         last[x] = (b, t)
         if group_t is None or t - group_t > H.SIMULTANEOUS_S:
             group_t = t
-            crossed += tb.CR[last[0][0], last[1][0]] > 0
+            crossed += tb.cross[last[0][0], last[1][0]] > 0
     return H.score(events, kit, limbs), too_fast, crossed
 
 

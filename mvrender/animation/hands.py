@@ -426,11 +426,6 @@ class _Tables:
     cross: np.ndarray
     pair: list
 
-    # the names bench/hands.py reads
-    D = property(lambda self: self.dist)
-    REQ = property(lambda self: self.min_time)
-    CR = property(lambda self: self.cross)
-
 
 def hit_point(kit: Kit, event_type: str) -> np.ndarray:
     """World hit point of an event type (``kit.hit_point`` when the kit has it)."""

@@ -12,8 +12,8 @@ import mvrender.animation.motion as motion
 from mvrender.animation.clearance import LIFT_STEPS, TRAVEL_CHECKS, TRAVEL_DEPTH, clear_travel
 from mvrender.animation.kinematics import forward_kinematics
 from mvrender.animation.kit import cymbal_top, load_kit
-from mvrender.animation.perform import animate, frame_times, read_performance
 from mvrender.animation.obstacles import SHELL_LIPSCHITZ, kit_obstacles
+from mvrender.animation.perform import animate, frame_times, read_performance
 from mvrender.animation.pose_files import pose_library
 from mvrender.animation.poses import HAND_JOINTS, SPAN_AT, SPAN_FROM, SPAN_TO, Solver
 from mvrender.animation.profile import load_profile
