@@ -123,7 +123,7 @@ def cymbal_top(diameter: float, r: float | np.ndarray) -> float | np.ndarray:
     return float(out) if out.ndim == 0 else out
 
 
-def _rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     m = np.eye(4)
     m[:3, :3] = rotation
     m[:3, 3] = translation
@@ -229,7 +229,7 @@ class Kit:
 
     def piece_world(self, name: str) -> np.ndarray:
         """(4, 4) rest transform of the piece frame."""
-        return _rigid(self.piece_rotation(name), np.array(self.pieces[name].position))
+        return rigid(self.piece_rotation(name), np.array(self.pieces[name].position))
 
     def hit_local(self, event_type: str) -> np.ndarray:
         """(3,) hit point in the piece frame, rest kit (hi-hat closed unless HIHATOPEN)."""
@@ -307,8 +307,8 @@ class Kit:
                 parts["hihat.top"] = self.piece_world(name)
         for pname, pedal in self.spec.pedals.items():
             if self.pieces[pedal.piece].kind == "kick":
-                parts[f"beater.{pname}"] = _rigid(rotation_x(BEATER_REST_DEG), self.beater_axle(pedal.piece))
-            parts[f"footboard.{pname}"] = _rigid(rotation_x(FOOTBOARD_UP_DEG), self.footboard_hinge(pname))
+                parts[f"beater.{pname}"] = rigid(rotation_x(BEATER_REST_DEG), self.beater_axle(pedal.piece))
+            parts[f"footboard.{pname}"] = rigid(rotation_x(FOOTBOARD_UP_DEG), self.footboard_hinge(pname))
         return parts
 
     def hit_point(self, event_type: str) -> np.ndarray:

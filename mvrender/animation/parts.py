@@ -22,7 +22,7 @@ from mvrender.animation.kit import (
     FOOTBOARD_DOWN_DEG,
     FOOTBOARD_UP_DEG,
     Kit,
-    _rigid,
+    rigid,
 )
 from mvrender.animation.poses import FOOT_LIFT
 from mvrender.animation.secondary import cymbal_angles
@@ -139,10 +139,10 @@ def pedal_parts(kit: Kit, rest_parts: dict[str, np.ndarray], pedal_h: dict[str, 
         b = pedal_level(h, frac) if h is not None else np.ones(T)
         m = rest_parts[f"footboard.{pname}"]
         ang = FOOTBOARD_DOWN_DEG + (FOOTBOARD_UP_DEG - FOOTBOARD_DOWN_DEG) * b
-        moving[f"footboard.{pname}"] = swung(_rigid(np.eye(3), m[:3, 3]), ang)
+        moving[f"footboard.{pname}"] = swung(rigid(np.eye(3), m[:3, 3]), ang)
         if f"beater.{pname}" in rest_parts:
             contact = kit.beater_contact_angle()
-            moving[f"beater.{pname}"] = swung(_rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
+            moving[f"beater.{pname}"] = swung(rigid(np.eye(3), rest_parts[f"beater.{pname}"][:3, 3]),
                                               contact + (BEATER_REST_DEG - contact) * b)
     return moving
 
