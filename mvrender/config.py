@@ -209,14 +209,20 @@ class Config(Strict):
     cues: CuesConfig = CuesConfig()
 
 
-def _set_path(data: dict, dotted: str, value) -> None:
+def _set_path(data: dict, dotted: str, value, where: str) -> None:
+    """Set ``data[a][b]…`` for ``--set a.b…=value``; ``where``: the config file, for the error."""
     keys = dotted.split(".")
     node = data
-    for k in keys[:-1]:
+    for i, k in enumerate(keys[:-1]):
         node = node.setdefault(k, {})
         if not isinstance(node, dict):
-            raise ConfigError(f"{k} is not a table", field=dotted)
+            raise ConfigError(f"{dotted}: {'.'.join(keys[:i + 1])} is {_shown_value(node)}, not a table",
+                              path=where, field="--set")
     node[keys[-1]] = value
+
+
+def _shown_value(value) -> str:
+    return repr(list(value) if isinstance(value, tuple) else value)
 
 
 def parse_override(text: str):
@@ -256,7 +262,9 @@ def _merge(base: dict, top: dict) -> dict:
 def _read_layers(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     """The file's table merged over the chain of presets it ``extends``."""
     if path.resolve() in seen:
-        raise ConfigError("extends itself (a cycle of presets)", path=path, field="extends")
+        chain = [p.name for p in seen[seen.index(path.resolve()):]] + [path.name]
+        what = "extends itself" if len(chain) == 2 else f"is in a cycle of presets ({' → '.join(chain)})"
+        raise ConfigError(what, path=seen[-1], field="extends")
     data = read_toml(path, ConfigError)
     parent = data.pop("extends", None)
     if parent is None:
@@ -272,7 +280,7 @@ def load_config(name_or_path: str | Path = "preview", overrides: list[str] | tup
     data = _read_layers(path)
     for text in overrides:
         key, value = parse_override(text)
-        _set_path(data, key, value)
+        _set_path(data, key, value, _shown(path))
     where = _shown(path) + (" (with --set)" if overrides else "")
     return validate_config(data, where)
 

@@ -200,7 +200,8 @@ def test_set_overrides_keep_their_messages():
                               "camera.target: [1, 2] has too few elements (must have 3)")
     with pytest.raises(ConfigError, match=r"^--set: expected KEY=VALUE, got 'camera\.fov'$"):
         load_config("preview", ["camera.fov"])
-    with pytest.raises(ConfigError, match=r"^camera\.fov\.x: fov is not a table$"):
+    under_a_value = r"^configs/preview\.toml: --set: camera\.fov\.x: camera\.fov is 30, not a table$"
+    with pytest.raises(ConfigError, match=under_a_value):
         load_config("preview", ["camera.fov=30", "camera.fov.x=1"])
 
 

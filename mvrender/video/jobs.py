@@ -275,6 +275,12 @@ class Progress:
                 print(f"{self.desc}: {self.done}/{self.total} frames, {self.rate:.1f} frames/min, "
                       f"ETA {_clock(eta)}", file=self.stream, flush=True)
 
+    def undo(self) -> None:
+        """A frame counted as done at the start is gone or damaged after all: it is to render again."""
+        self.done -= 1
+        if self.bar is not None:
+            self.bar.update(-1)
+
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
@@ -385,6 +391,7 @@ def _frames_in_order(spec: JobSpec, job, executor, store: FrameStore, progress: 
         else:
             rgb = read_frame(frame_path(spec.work_dir, nxt), shape)
             if rgb is None:  # damaged or gone since the start: render it again
+                progress.undo()
                 executor.start(job, max_workers=1)
                 pending.add(nxt)
                 executor.submit([nxt])

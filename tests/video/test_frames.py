@@ -68,7 +68,11 @@ def test_extends_layers_and_refuses_cycles(tmp_path):
     cfg = load_config(a)
     assert (cfg.render.spp, cfg.render.width, cfg.render.height) == (9, 100, 360)
     b.write_text('extends = "a.toml"\n')
-    with pytest.raises(ConfigError, match="cycle"):
+    cycle = r"b\.toml: extends: is in a cycle of presets \(a\.toml → b\.toml → a\.toml\)$"
+    with pytest.raises(ConfigError, match=cycle):
+        load_config(a)
+    a.write_text('extends = "a.toml"\n')
+    with pytest.raises(ConfigError, match=r"a\.toml: extends: extends itself$"):
         load_config(a)
 
 

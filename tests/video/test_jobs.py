@@ -157,6 +157,23 @@ def test_the_reorder_window_bounds_how_far_ahead_frames_start(tmp_path):
     assert [i for _, i, _ in ex.sent] == list(range(60))
 
 
+def test_progress_counts_a_damaged_frame_that_is_rendered_again_once(tmp_path, capsys):
+    import re
+    from dataclasses import replace
+
+    spec = spec_for(tmp_path)
+    run_job(spec, JOB, FakeExecutor(seed=2), preset="ultrafast")
+    spec.output.unlink()
+    p = frame_path(spec.work_dir, 7)
+    p.write_bytes(p.read_bytes()[:60])   # its header still looks fine: counted as done at the start
+    capsys.readouterr()
+    run_job(replace(spec, quiet=False), JOB, FakeExecutor(seed=4), preset="ultrafast")
+    err = capsys.readouterr().err
+    counts = [(int(a), int(b)) for a, b in re.findall(r"(\d+)/(\d+) frames", err)]
+    assert counts[-1] == (20, 20) and all(a <= b for a, b in counts), err
+    assert "ETA -" not in err
+
+
 def test_resume_reuses_every_frame_and_a_damaged_frame_is_rendered_again(tmp_path):
     spec = spec_for(tmp_path)
     run_job(spec, JOB, FakeExecutor(seed=2), preset="ultrafast")
