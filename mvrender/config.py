@@ -80,6 +80,18 @@ class OutputConfig(Strict):
                     "veryslow"] = "medium"
     exr: bool = pydantic.Field(False, description="also write linear EXR frames, <frame>.exr")
     exr_half: bool = pydantic.Field(True, description="half-float ZIP (false: float32 ZIP)")
+    alpha: bool = pydantic.Field(
+        False, description="transparent background: RGBA frames (straight alpha) and a video with alpha "
+                           "(-o .mov: ProRes 4444, -o .webm: VP9); no backdrop or rug, emitters unseen")
+    floor: bool = pydantic.Field(
+        True, description="with alpha: the floor as a shadow catcher (only the shadows on it are drawn); "
+                          "false: no floor at all (no shadows)")
+
+    @pydantic.model_validator(mode="after")
+    def _floor_needs_alpha(self):
+        if not self.floor and not self.alpha:
+            raise ValueError("floor = false applies to transparent output: set output.alpha = true too")
+        return self
 
 
 class Keyframe(Strict):

@@ -211,7 +211,7 @@ def plan_render(req: Request) -> RenderPlan:
     kit, profile = kit_and_profile(req)
     load_stage(cfg.stage)  # a bad stage file is an error now, not in a worker
     song = read_song(req, kit, profile)
-    output, work_dir = _output_paths(req)
+    output, work_dir = _output_paths(req, cfg)
     times = frame_times(max(_video_duration(req, song), 1.0 / cfg.render.fps), cfg.render.fps)
     start, stop = req.frames if req.frames is not None else (0, None)
     stop = len(times) if stop is None else min(stop, len(times))
@@ -231,12 +231,22 @@ def plan_render(req: Request) -> RenderPlan:
                       n_song_frames=len(times))
 
 
-def _output_paths(req: Request) -> tuple[Path, Path]:
-    """(the MP4, the work dir), checked: an .mp4 name, not an existing file unless ``force``."""
-    output = Path(req.output) if req.output is not None else OUT_DIR / f"{Path(req.midi).stem}.mp4"
-    if output.suffix.lower() != ".mp4":
-        raise MvrenderError(f"the output must be an .mp4 file, got {output.suffix or 'no suffix'}",
-                            path=output, field="-o")
+def _output_paths(req: Request, cfg: Config) -> tuple[Path, Path]:
+    """(the video, the work dir), checked: an .mp4 name, or with ``output.alpha`` a .mov (ProRes 4444) or
+    .webm (VP9); not an existing file unless ``force``."""
+    alpha = cfg.output.alpha
+    default = OUT_DIR / f"{Path(req.midi).stem}{'.mov' if alpha else '.mp4'}"
+    output = Path(req.output) if req.output is not None else default
+    suffix = output.suffix.lower()
+    if alpha and suffix == ".mp4":
+        raise MvrenderError("an .mp4 (H.264) has no alpha channel; with output.alpha = true write .mov "
+                            "(ProRes 4444) or .webm (VP9)", path=output, field="-o")
+    if not alpha and suffix in (".mov", ".webm"):
+        raise MvrenderError(f"a {suffix} is written with an alpha channel: add --set output.alpha=true, "
+                            "or write .mp4", path=output, field="-o")
+    if suffix not in (".mp4", ".mov", ".webm"):
+        raise MvrenderError(f"the output must be an .mp4 file (.mov or .webm with output.alpha = true), "
+                            f"got {output.suffix or 'no suffix'}", path=output, field="-o")
     work_dir = Path(req.work_dir) if req.work_dir is not None else output.with_name(f"{output.stem}.frames")
     if output.exists() and not req.force:
         raise JobError("exists; use --force to overwrite it", path=output)
@@ -281,7 +291,11 @@ def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Pat
                 "config": text_hash(cfg.model_dump_json(exclude={"output", "name", "description"})),
                 "stage": file_hash(stage_file) if stage_file.exists() else "-",
                 # what is played (the note map and the limb assignment included); not the song's length
-                "events": array_hash(motion.events)},
+                "events": array_hash(motion.events),
+                # the output settings that change a frame's pixels (named only when on: older work dirs
+                # stay valid)
+                **({"alpha": "shadow catcher" if cfg.output.floor else "no floor"}
+                   if cfg.output.alpha else {})},
         # the audio and the encoder settings do not change a frame: they are recorded, not compared
         recorded={"audio": (file_hash(audio) if audio is not None
                             else ("none" if req.no_audio else "synthesised")),

@@ -45,9 +45,9 @@ class AreaLight(Frozen):
 class Stage(Frozen):
     name: str
     description: str = ""
-    floor: Floor = Floor()
+    floor: Floor | None = Floor()
     rug: Rug | None = Rug()
-    backdrop: Backdrop = Backdrop()
+    backdrop: Backdrop | None = Backdrop()
     environment: float = pydantic.Field(0.05, ge=0.0, description="constant sky radiance")
     lights: tuple[AreaLight, ...] = ()
 
@@ -86,23 +86,25 @@ def load_stage(name_or_path: str | Path) -> Stage:
 
 
 def stage_meshes(stage: Stage):
-    """Floor, rug and backdrop as static MeshParts (world frame)."""
+    """Floor, rug and backdrop (those the stage has) as static MeshParts (world frame)."""
     from mvrender.scene.shapes import MeshPart
 
     parts = []
-    fx, fz = stage.floor.size
-    floor = trimesh.creation.box(extents=(fx, 0.02, fz))
-    floor.apply_translation((0.0, -0.01, 0.0))
-    parts.append(MeshPart("stage.floor", floor, stage.floor.material, None))
+    if stage.floor is not None:
+        fx, fz = stage.floor.size
+        floor = trimesh.creation.box(extents=(fx, 0.02, fz))
+        floor.apply_translation((0.0, -0.01, 0.0))
+        parts.append(MeshPart("stage.floor", floor, stage.floor.material, None))
     if stage.rug is not None:
         rx, rz = stage.rug.size
         rug = trimesh.creation.box(extents=(rx, 0.008, rz))
         rug.apply_translation((stage.rug.centre[0], 0.004, stage.rug.centre[1]))
         parts.append(MeshPart("stage.rug", rug, stage.rug.material, None))
     b = stage.backdrop
-    wall = trimesh.creation.box(extents=(b.width, b.height, 0.05))
-    wall.apply_translation((0.0, b.height / 2, b.distance))
-    parts.append(MeshPart("stage.backdrop", wall, b.material, None))
+    if b is not None:
+        wall = trimesh.creation.box(extents=(b.width, b.height, 0.05))
+        wall.apply_translation((0.0, b.height / 2, b.distance))
+        parts.append(MeshPart("stage.backdrop", wall, b.material, None))
     return parts
 
 

@@ -23,6 +23,7 @@ from mvrender.animation.skeleton import Skeleton
 from mvrender.config import Config
 from mvrender.scene.builder import collect_parts, scene_dict
 from mvrender.scene.camera import CameraTrack, camera_track
+from mvrender.scene.catcher import CATCHER_ID, alpha_integrator_dict, alpha_stage, catcher_mesh
 from mvrender.scene.director import plan_shots, shot_at
 from mvrender.scene.lights import LightCues
 from mvrender.scene.stage import load_stage
@@ -45,6 +46,8 @@ class ScenePlan:
 
 
 def integrator_dict(cfg: Config) -> dict:
+    if cfg.output.alpha:
+        return alpha_integrator_dict(cfg.render.max_depth, cfg.output.floor)
     return {"type": "path", "max_depth": cfg.render.max_depth}
 
 
@@ -60,7 +63,9 @@ def sensor_dict(cfg: Config, camera: np.ndarray, fov: float | None = None,
         # each sub-frame renders its share of the spp (passed to mi.render); the sampler is created for
         # that share, so multijitter does not round a count it never draws (128 → 132)
         "sampler": {"type": r.sampler, "sample_count": -(-r.spp // r.subframes), "seed": r.seed},
-        "film": {"type": "hdrfilm", "width": r.width, "height": r.height, "pixel_format": "rgb",
+        # rgba: alpha is the share of camera rays that hit a surface (catcher.py)
+        "film": {"type": "hdrfilm", "width": r.width, "height": r.height,
+                 "pixel_format": "rgba" if cfg.output.alpha else "rgb",
                  # a 1-pixel box keeps the noise independent per pixel, which the denoiser relies on
                  "rfilter": {"type": "box" if r.denoise != "off" else "gaussian"}},
     }
@@ -112,13 +117,17 @@ class LoadedScene:
         import mitsuba as mi
 
         cfg = plan.cfg
-        stage = load_stage(cfg.stage)
+        stage, catcher = load_stage(cfg.stage), None
+        if cfg.output.alpha:
+            stage, catcher = alpha_stage(stage, cfg.output.floor)
         self.parts = collect_parts(plan.kit, plan.skeleton, stage, cfg.render.detail)
         self.poser = Poser(self.parts, motion)
         sensor = sensor_dict(cfg, track.to_world[0], track.fov[0], track.focus_distance[0])
         d = scene_dict(self.parts, stage, sensor, integrator_dict(cfg), self.poser.pose(motion, 0))
         d["camera"] = d.pop("sensor")
         d.update(staging.cues.emitters())
+        if catcher is not None:
+            d[CATCHER_ID] = catcher_mesh(catcher)
         self.scene = mi.load_dict(d, optimize=False)
         self.updater = SceneUpdater(self.scene, self.parts.moving)
         self.thin_lens = cfg.camera.aperture > 0

@@ -8,7 +8,8 @@ kinds through one small interface:
     ex.submit(frames)                # frames to render; the smallest pending frame always goes first
     ex.set_horizon(stop)             # start no frame >= stop (bounds the runner's reorder buffer)
     i, img = ex.next_result()        # the next finished frame (completion order): uint8 (H, W, 3),
-                                     # or (uint8, linear) when the config writes EXR frames too
+                                     # (H, W, 4) RGBA with output.alpha, or (uint8, linear) when the
+                                     # config writes EXR frames too
     ex.close(kill=False)             # stop every worker
 
 A frame is handed out one at a time, two per worker (one rendering, one waiting) so a worker never idles
@@ -110,8 +111,9 @@ class FrameWorker:
             (np.float32 if getattr(out, "exr", False) else None)
 
     def render(self, i: int):
-        """Song frame i → (H, W, 3) uint8 sRGB (rendered, denoised, tonemapped); with ``output.exr`` the
-        pair (sRGB, linear (H, W, 3) float16/32) for the EXR sequence."""
+        """Song frame i → (H, W, 3) uint8 sRGB (rendered, denoised, tonemapped), (H, W, 4) with straight
+        alpha for ``output.alpha``; with ``output.exr`` the pair (sRGB, linear float16/32: (H, W, 3) RGB or
+        (H, W, 4) premultiplied RGBA) for the EXR sequence."""
         if not 0 <= i < self.n_frames:
             raise IndexError(f"frame {i} is outside the song's {self.n_frames} frames")
         lin, rgb = self.renderer.render(int(i))

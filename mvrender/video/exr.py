@@ -17,10 +17,10 @@ from mvrender.fsio import atomic_path
 
 
 def write_exr(path: Path, linear: np.ndarray, half: bool = True) -> None:
-    """Write (H, W, 3) linear RGB, ZIP-compressed, half or full float."""
+    """Write (H, W, 3) linear RGB or (H, W, 4) premultiplied RGBA, ZIP-compressed, half or full float."""
     data = np.ascontiguousarray(linear, dtype=np.float16 if half else np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    with OpenEXR.File(header, {"RGB": data}) as f:
+    with OpenEXR.File(header, {"RGBA" if data.shape[-1] == 4 else "RGB": data}) as f:
         f.write(str(path))
 
 
@@ -37,12 +37,13 @@ def write_exr_frame(directory: Path, frame_number: int, linear: np.ndarray, half
 
 
 def read_exr(path: Path) -> np.ndarray:
-    """(H, W, 3) float32 linear RGB of an EXR file."""
+    """(H, W, 3) float32 linear RGB of an EXR file (an RGBA file's alpha is left out)."""
     try:
         with OpenEXR.File(str(path)) as f:
             ch = f.channels()
-            if "RGB" in ch:
-                return np.asarray(ch["RGB"].pixels, dtype=np.float32)[..., :3]
+            for key in ("RGB", "RGBA"):
+                if key in ch:
+                    return np.asarray(ch[key].pixels, dtype=np.float32)[..., :3]
             planes = [ch[c].pixels for c in ("R", "G", "B")]
             return np.stack(planes, -1).astype(np.float32)
     except (OSError, RuntimeError, KeyError) as exc:

@@ -137,11 +137,15 @@ class FrameRenderer:
         return acc / float(sum(self.spp_k))
 
     def render(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
-        """(linear float32 (H, W, 3) after denoising, sRGB uint8 (H, W, 3))."""
+        """(linear float32 (H, W, 3) after denoising, sRGB uint8 (H, W, 3)); with ``output.alpha`` both
+        have 4 channels: premultiplied linear RGBA and straight-alpha sRGB RGBA (see alpha_frame)."""
         lin = self.render_linear(frame)
+        r = self.cfg.render
+        if self.cfg.output.alpha:
+            return alpha_frame(lin, self.denoiser, r.tonemap, r.exposure)
         if self.denoiser is not None:
             lin = self.denoiser(lin)
-        return lin, tonemap(lin, self.cfg.render.tonemap, self.cfg.render.exposure)
+        return lin, tonemap(lin, r.tonemap, r.exposure)
 
 
 def make_denoiser(mode: str, variant: str, quality: str = "high"):
@@ -219,17 +223,52 @@ class _Oidn:
 
 def tonemap(linear: np.ndarray, mode: str = "filmic", exposure: float = 0.0) -> np.ndarray:
     """Linear radiance → 8-bit sRGB. 'srgb': clamp; 'filmic': ACES-like (Narkowicz fit) shoulder."""
+    return _to_8bit(display(linear, mode, exposure))
+
+
+def display(linear: np.ndarray, mode: str = "filmic", exposure: float = 0.0) -> np.ndarray:
+    """Linear radiance → sRGB-encoded float in 0..1 (what ``tonemap`` quantises)."""
     x = np.maximum(linear, 0.0) * (2.0 ** exposure)
     if mode == "filmic":
         x = x * 0.8
         x = np.clip((x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0)
     x = np.clip(x, 0.0, 1.0)
-    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-    return (srgb * 255.0 + 0.5).astype(np.uint8)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def _to_8bit(x: np.ndarray) -> np.ndarray:
+    return (np.clip(x, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def alpha_frame(img: np.ndarray, denoiser, mode: str = "filmic", exposure: float = 0.0):
+    """A transparent frame from the film (scene/catcher.py): ``img`` (H, W, 4) premultiplied RGBA, or
+    (H, W, 7) with the shadow catcher's floor, lit and shadowed channels.
+
+    Returns (linear (H, W, 4) float32 premultiplied RGBA, sRGB (H, W, 4) uint8 with straight alpha: what
+    PNG, ProRes 4444 and VP9 expect). The colour (premultiplied, over black) is denoised, the alpha is
+    not; the shadow on the floor (shadowed / lit, a black layer under the drummer) is denoised on its own.
+    The colour is tonemapped un-premultiplied, then laid over the shadow in display space, the way an
+    editor composites the frame."""
+    rgb = img[..., :3] if denoiser is None else denoiser(np.ascontiguousarray(img[..., :3]))
+    a = np.clip(img[..., 3], 0.0, 1.0)
+    rgb = rgb * (a > 0)[..., None]          # nothing where no camera ray hit (the denoiser may spread)
+    shadow = np.zeros_like(a)
+    if img.shape[-1] >= 7:
+        floor, lit, shadowed = img[..., 4], img[..., 5], img[..., 6]
+        shadow = floor * np.clip(shadowed / np.maximum(lit, 1e-12), 0.0, 1.0) * (lit > 0)
+        if denoiser is not None:
+            shadow = denoiser(np.ascontiguousarray(np.repeat(shadow[..., None], 3, -1))).mean(-1)
+        shadow = np.clip(shadow, 0.0, 1.0 - a)
+    alpha = a + shadow
+    colour = display(rgb / np.maximum(a, 1e-6)[..., None], mode, exposure)
+    straight = colour * (a / np.maximum(alpha, 1e-6))[..., None]
+    linear = np.concatenate([rgb, alpha[..., None]], -1).astype(np.float32)
+    return linear, np.concatenate([_to_8bit(straight), _to_8bit(alpha)[..., None]], -1)
 
 
 def write_still(output: Path, linear: np.ndarray, rgb: np.ndarray, exr_half: bool = True) -> Path:
-    """One rendered frame → ``output`` (.png sRGB, or .exr linear), written atomically."""
+    """One rendered frame → ``output`` (.png sRGB, or .exr linear), written atomically; RGBA when the
+    frame has alpha (straight in the PNG, premultiplied in the EXR)."""
     from PIL import Image
 
     from mvrender.video.exr import write_exr

@@ -1,11 +1,11 @@
-"""The render job: frames (parallel, resumable, atomic) → MP4 with audio.
+"""The render job: frames (parallel, resumable, atomic) → a video with audio (MP4, or .mov/.webm with alpha).
 
 A job has a work directory (``out/<name>.frames/`` by default) holding ``manifest.json`` (a hash of every
-input a frame's pixels depend on) and one PNG per finished frame, each written to a temporary name and
-renamed, so a killed render leaves only whole frames. Running the same command again skips the frames that
-are there; a changed input refuses to mix frames (naming the input) unless ``force``. A lock file keeps two
-renders out of one work directory. The MP4 is written under a temporary name and renamed only when
-complete.
+input a frame's pixels depend on) and one PNG per finished frame (RGBA with ``output.alpha``), each
+written to a temporary name and renamed, so a killed render leaves only whole frames. Running the same
+command again skips the frames that are there; a changed input refuses to mix frames (naming the input)
+unless ``force``. A lock file keeps two renders out of one work directory. The video is written under a
+temporary name and renamed only when complete.
 
 The main process does what is serial — receiving frames, writing PNGs (a thread), feeding the encoder
 (ffmpeg, its own process) — while the executor's workers render: frames stream back in completion order
@@ -160,26 +160,31 @@ def write_frame(path: Path, rgb: np.ndarray) -> None:
         Image.fromarray(rgb).save(tmp, format="PNG", compress_level=1)
 
 
-def read_frame(path: Path, shape: tuple[int, int]) -> np.ndarray | None:
-    """A finished frame, or None when it is missing or unreadable (then it is rendered again)."""
+def _mode(channels: int) -> str:
+    return "RGBA" if channels == 4 else "RGB"
+
+
+def read_frame(path: Path, shape: tuple[int, int], channels: int = 3) -> np.ndarray | None:
+    """A finished frame, (H, W, channels) uint8 (4: RGBA, straight alpha), or None when it is missing or
+    unreadable (then it is rendered again)."""
     try:
         with Image.open(path) as im:
             im.load()
-            arr = np.asarray(im.convert("RGB"))
+            arr = np.asarray(im.convert(_mode(channels)))
     except (OSError, ValueError, SyntaxError):
         return None
     return arr if arr.shape[:2] == shape else None
 
 
-def frame_looks_done(path: Path, shape: tuple[int, int], exr: bool = False) -> bool:
-    """Cheap check at start: the file is there and its PNG header has the right size (the pixels are
-    decoded when the frame is encoded; a frame that fails then is rendered again); with ``exr`` its EXR
-    must be there too."""
+def frame_looks_done(path: Path, shape: tuple[int, int], exr: bool = False, channels: int = 3) -> bool:
+    """Cheap check at start: the file is there and its PNG header has the right size and mode (RGB, or
+    RGBA for 4 channels; the pixels are decoded when the frame is encoded; a frame that fails then is
+    rendered again); with ``exr`` its EXR must be there too."""
     if exr and not path.with_suffix(".exr").exists():
         return False
     try:
         with Image.open(path) as im:
-            return im.format == "PNG" and (im.height, im.width) == shape
+            return im.format == "PNG" and (im.height, im.width) == shape and im.mode == _mode(channels)
     except (OSError, ValueError, SyntaxError):
         return False
 
@@ -306,7 +311,8 @@ class JobResult:
 
 def run_job(spec: JobSpec, job, executor, audio_path: Path | None = None, audio_offset_s: float = 0.0,
             crf: int = 18, preset: str = "medium", locked: bool = False) -> JobResult:
-    """Render the missing frames of ``spec.frames`` on ``executor`` and encode the MP4.
+    """Render the missing frames of ``spec.frames`` on ``executor`` and encode the video (RGBA frames and
+    a video with alpha when the config has ``output.alpha``).
 
     job      : executors.SceneJob (what every worker loads once)
     executor : executors.LocalExecutor or RayExecutor (not started; closed here)
@@ -318,6 +324,7 @@ def run_job(spec: JobSpec, job, executor, audio_path: Path | None = None, audio_
     t0 = time.monotonic()
     cfg = job.cfg
     shape = (cfg.render.height, cfg.render.width)
+    channels = 4 if getattr(cfg.output, "alpha", False) else 3
     lock = WorkDirLock(spec.work_dir)
     if not locked:
         lock.acquire()
@@ -328,7 +335,7 @@ def run_job(spec: JobSpec, job, executor, audio_path: Path | None = None, audio_
         prepare_work_dir(spec)
         exr = bool(getattr(cfg.output, "exr", False))
         todo = [i for i in spec.frames
-                if not (spec.resume and frame_looks_done(frame_path(spec.work_dir, i), shape, exr))]
+                if not (spec.resume and frame_looks_done(frame_path(spec.work_dir, i), shape, exr, channels))]
         progress = Progress(len(spec.frames), len(spec.frames) - len(todo), spec.quiet)
         store = FrameStore(spec.work_dir, exr)
         if todo:
@@ -336,7 +343,8 @@ def run_job(spec: JobSpec, job, executor, audio_path: Path | None = None, audio_
             executor.submit(todo)
         spec.output.parent.mkdir(parents=True, exist_ok=True)
         reused = 0
-        for rgb, from_disk in _frames_in_order(spec, job, executor, store, progress, set(todo), shape):
+        for rgb, from_disk in _frames_in_order(spec, job, executor, store, progress, set(todo),
+                                               (*shape, channels)):
             reused += from_disk
             if video is None:  # opened at the first frame: an early failure leaves no temporary at all
                 video = VideoWriter(spec.output, cfg.render.width, cfg.render.height, cfg.render.fps,
@@ -363,8 +371,9 @@ def run_job(spec: JobSpec, job, executor, audio_path: Path | None = None, audio_
 
 
 def _frames_in_order(spec: JobSpec, job, executor, store: FrameStore, progress: Progress, pending: set[int],
-                     shape: tuple[int, int]) -> Iterator[tuple[np.ndarray, bool]]:
-    """Every frame of ``spec.frames`` in order, as (rgb, read from the work dir): frames in ``pending`` as the
+                     shape: tuple[int, int, int]) -> Iterator[tuple[np.ndarray, bool]]:
+    """Every frame of ``spec.frames`` in order, as (pixels ``shape`` (H, W, channels), read from the work
+    dir): frames in ``pending`` as the
     executor returns them (in completion order: those ahead of the encoder wait in a reorder buffer, and are
     handed to the store), the others read back from their PNG (one that is damaged or gone is rendered
     again)."""
@@ -389,7 +398,7 @@ def _frames_in_order(spec: JobSpec, job, executor, store: FrameStore, progress: 
                 buffer[i] = rgb
                 continue
         else:
-            rgb = read_frame(frame_path(spec.work_dir, nxt), shape)
+            rgb = read_frame(frame_path(spec.work_dir, nxt), shape[:2], shape[2])
             if rgb is None:  # damaged or gone since the start: render it again
                 progress.undo()
                 executor.start(job, max_workers=1)
@@ -401,10 +410,10 @@ def _frames_in_order(spec: JobSpec, job, executor, store: FrameStore, progress: 
         nxt += 1
 
 
-def _reorder_window(executor, shape: tuple[int, int]) -> int:
+def _reorder_window(executor, shape: tuple[int, int, int]) -> int:
     """How far past the frame the encoder waits for may frames be started: 4x what the workers hold, but
     no more than REORDER_BYTES of frames unless that would leave workers idle (2x what they hold)."""
-    per_frame = shape[0] * shape[1] * 3
+    per_frame = shape[0] * shape[1] * shape[2]
     inflight = executor.per_worker * max(1, executor.worker_count)
     return int(max(8, 2 * inflight, min(4 * inflight, REORDER_BYTES // per_frame)))
 

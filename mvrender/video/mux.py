@@ -1,9 +1,15 @@
-"""The MP4 writer (H.264 yuv420p + AAC through imageio-ffmpeg) and MP4 probing helpers.
+"""The video writer (through imageio-ffmpeg) and probing helpers. The container picks the encoding:
+
+    .mp4   H.264 yuv420p + AAC             (H, W, 3) uint8 RGB frames
+    .mov   ProRes 4444 yuva444p10le + PCM  (H, W, 4) uint8 RGBA frames, straight alpha
+    .webm  VP9 yuva420p + Opus             (H, W, 4) uint8 RGBA frames, straight alpha
 
     with VideoWriter("out.mp4", 1280, 720, 24, audio_path="song.wav") as vw:
-        for frame in frames:          # (H, W, 3) uint8
+        for frame in frames:
             vw.write(frame)
     # out.mp4 appears (atomically) only when the block exits cleanly
+
+ffmpeg's own VP9 decoder drops the alpha of a .webm; ``-c:v libvpx-vp9`` before ``-i`` keeps it.
 
 Only the ffmpeg binary bundled with imageio-ffmpeg is used (there is no ffprobe):
 probe_video decodes the file to count frames exactly.
@@ -26,7 +32,8 @@ from mvrender.video.ffmpeg import decode_audio, probe_audio
 
 __all__ = [
     "VideoWriter", "VideoError", "VideoSizeError", "VideoInfo", "probe_video",
-    "read_video_frames", "extract_audio", "part_path",
+    "read_video_frames", "extract_audio", "part_path", "VideoFormat", "video_format", "FORMATS",
+    "ALPHA_SUFFIXES",
 ]
 
 
@@ -35,7 +42,46 @@ class VideoError(MvrenderError):
 
 
 class VideoSizeError(ConfigError, ValueError):
-    """Width/height unusable for H.264 yuv420p (must be positive and even)."""
+    """Width/height unusable for the video (must be positive and even)."""
+
+
+@dataclass(frozen=True)
+class VideoFormat:
+    """How one container is encoded."""
+
+    name: str
+    codec: str
+    pix_fmt: str
+    channels: int                      # 3: RGB frames in, 4: RGBA (straight alpha)
+    audio: tuple[str, ...]             # the audio encoder's arguments ({bitrate} filled in)
+    muxer: tuple[str, ...] = ()
+
+    def video_params(self, crf: int, preset: str) -> list[str]:
+        if self.codec == "libx264":
+            return ["-preset", preset, "-crf", str(crf), *self.muxer]
+        if self.codec == "prores_ks":
+            return ["-profile:v", "4444", "-vendor", "apl0", *self.muxer]
+        return ["-crf", str(crf), "-b:v", "0", "-deadline", "good", "-cpu-used", str(VP9_SPEED[preset]),
+                "-row-mt", "1", *self.muxer]
+
+
+# libvpx's -cpu-used for x264's preset names (0 slowest, 5 the fastest 'good' setting)
+VP9_SPEED = {"ultrafast": 5, "superfast": 5, "veryfast": 5, "faster": 4, "fast": 4, "medium": 3,
+             "slow": 2, "slower": 1, "veryslow": 0}
+FORMATS = {
+    ".mp4": VideoFormat("H.264 yuv420p", "libx264", "yuv420p", 3, ("-c:a", "aac", "-b:a", "{bitrate}"),
+                        ("-movflags", "+faststart")),
+    ".mov": VideoFormat("ProRes 4444", "prores_ks", "yuva444p10le", 4, ("-c:a", "pcm_s16le"),
+                        ("-movflags", "+faststart")),
+    ".webm": VideoFormat("VP9 yuva420p", "libvpx-vp9", "yuva420p", 4,
+                         ("-c:a", "libopus", "-b:a", "{bitrate}")),
+}
+ALPHA_SUFFIXES = (".mov", ".webm")
+
+
+def video_format(path: str | os.PathLike) -> VideoFormat:
+    """The encoding of ``path``'s container (H.264 for anything that is not .mov or .webm)."""
+    return FORMATS.get(Path(path).suffix.lower(), FORMATS[".mp4"])
 
 
 def part_path(path: str | os.PathLike) -> Path:
@@ -65,20 +111,20 @@ def _fps_fraction(fps) -> Fraction:
 
 
 class VideoWriter:
-    """Context manager that encodes (H, W, 3) uint8 frames to an H.264/AAC MP4.
+    """Context manager that encodes uint8 frames to a video with sound, by container (see above).
 
     path           : final output; written as ``.<stem>.part.mp4`` (and, with audio, first
                      ``.<stem>.video.part.mp4``) in the same directory and renamed on a
                      clean exit. On any exception (KeyboardInterrupt
                      included) ffmpeg is killed, the part file removed, nothing at `path`.
-    width, height  : positive and even (yuv420p) -> VideoSizeError (a ConfigError and a
-                     ValueError) otherwise
+    width, height  : positive and even -> VideoSizeError (a ConfigError and a ValueError)
+                     otherwise
     fps            : frames per second (float, int or Fraction; 23.976 -> 24000/1001)
     audio_path     : optional audio (anything ffmpeg decodes; probed at construction, so a
                      bad file is an AudioError at once), encoded as AAC in a second pass
                      at close: padded with silence or cut to last exactly as long as the
                      video (n_frames / fps: the frames written decide the length).
-    crf, preset    : libx264 quality settings
+    crf, preset    : libx264 quality settings (VP9: the same crf, preset → -cpu-used; ProRes: fixed)
     audio_offset_s : > 0: the audio starts that much later (silence first);
                      < 0: that much of the audio's start is skipped
     """
@@ -96,13 +142,14 @@ class VideoWriter:
         audio_bitrate: str = "192k",
     ):
         self.path = Path(path)
+        self.format = video_format(self.path)
         for name, v in (("width", width), ("height", height)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
                 raise VideoSizeError(f"must be a positive integer, got {v!r}",
                                      path=str(self.path), field=name)
             if v % 2:
                 raise VideoSizeError(
-                    f"{v} is odd; H.264 yuv420p video needs an even width and height "
+                    f"{v} is odd; {self.format.name} video needs an even width and height "
                     f"(try {v - 1} or {v + 1})", path=str(self.path), field=name)
         self.width, self.height = int(width), int(height)
         self.fps = _fps_fraction(fps)
@@ -150,9 +197,9 @@ class VideoWriter:
         cmd = [
             ffmpeg.ffmpeg_exe(), "-y", "-hide_banner", "-nostdin", "-v", "error",
             "-i", str(self._video_part), "-i", str(self.audio_path),
-            "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy",
-            "-af", self._audio_filter(duration), "-c:a", "aac", "-b:a", self.audio_bitrate,
-            "-movflags", "+faststart", str(self.part),
+            "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-af", self._audio_filter(duration),
+            *(a.format(bitrate=self.audio_bitrate) for a in self.format.audio), *self.format.muxer,
+            str(self.part),
         ]
         proc = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True)
         if proc.returncode != 0:
@@ -172,17 +219,18 @@ class VideoWriter:
         # audio, cut to exactly n_frames / fps (ffmpeg's -shortest overshoots by ~0.1 s
         # when frames arrive through a pipe).
         target = self._video_part if self.audio_path is not None else self.part
+        fmt = self.format
         self._gen = imageio_ffmpeg.write_frames(
             str(target),
             (self.width, self.height),
-            pix_fmt_in="rgb24",
-            pix_fmt_out="yuv420p",
+            pix_fmt_in="rgba" if fmt.channels == 4 else "rgb24",
+            pix_fmt_out=fmt.pix_fmt,
             fps=self.fps,
             quality=None,
-            codec="libx264",
+            codec=fmt.codec,
             macro_block_size=1,
             ffmpeg_log_level="error",
-            output_params=["-preset", self.preset, "-crf", str(self.crf), "-movflags", "+faststart"],
+            output_params=fmt.video_params(self.crf, self.preset),
         )
         self._gen.send(None)  # starts ffmpeg
         frame = getattr(self._gen, "gi_frame", None)
@@ -190,12 +238,13 @@ class VideoWriter:
         return self
 
     def write(self, frame: np.ndarray) -> None:
-        """Append one (height, width, 3) uint8 RGB frame."""
+        """Append one (height, width, 3) uint8 RGB frame ((height, width, 4) RGBA for .mov and .webm)."""
         if self._gen is None or self._closed:
             raise RuntimeError("VideoWriter.write() outside its with-block")
         a = np.asarray(frame)
-        if a.shape != (self.height, self.width, 3):
-            raise ValueError(f"frame must have shape {(self.height, self.width, 3)}, got {a.shape}")
+        shape = (self.height, self.width, self.format.channels)
+        if a.shape != shape:
+            raise ValueError(f"frame must have shape {shape}, got {a.shape}")
         if a.dtype != np.uint8:
             raise TypeError(f"frame must be uint8, got {a.dtype}")
         try:
@@ -291,6 +340,7 @@ class VideoInfo:
     video_codec: str
     pix_fmt: str
     audio_codec: str | None
+    has_alpha: bool = False  # an alpha pixel format (ProRes 4444) or VP9's alpha side channel
 
 
 def _check_video_file(path) -> str:
@@ -335,7 +385,16 @@ def probe_video(path: str | os.PathLike) -> VideoInfo:
         duration_s=(n_frames / fps) if fps else 0.0,
         has_audio=audio is not None, audio_duration_s=audio_duration,
         video_codec=video_codec, pix_fmt=pix_fmt, audio_codec=audio_codec,
+        has_alpha=_has_alpha(pix_fmt, stderr),
     )
+
+
+def _has_alpha(pix_fmt: str, stderr: str) -> bool:
+    """An alpha pixel format, or (VP9 in WebM) the ``alpha_mode: 1`` tag on the input's stream."""
+    if pix_fmt.startswith(("yuva", "rgba", "argb", "bgra", "abgr", "gbrap", "ya")):
+        return True
+    i = stderr.find("Output #0")
+    return re.search(r"^\s*alpha_mode\s*:\s*1\s*$", stderr if i < 0 else stderr[:i], re.M | re.I) is not None
 
 
 def read_video_frames(path: str | os.PathLike) -> np.ndarray:
