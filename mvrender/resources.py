@@ -1,11 +1,11 @@
 """Where the data folders are — from a checkout and from an installed wheel alike — and where generated
 files go.
 
-The repository keeps ``kits/ poses/ scenes/ configs/ demo/`` at its top level; a wheel carries the same
-folders inside the package, as ``mvrender/data/<name>/`` (pyproject.toml maps them). ``data_dir(name)``
-finds whichever is there. Files mvrender generates (solved pose libraries, the demo's assets) are written
-beside the shipped ones when that folder is writable (a checkout), else under ``cache_dir()``:
-``$MVRENDER_CACHE_DIR``, else ``$XDG_CACHE_HOME/mvrender``, else ``~/.cache/mvrender``.
+The repository keeps ``kits/ poses/ scenes/ configs/ demo/ bodies/`` at its top level; a wheel carries
+the same folders inside the package, as ``mvrender/data/<name>/`` (pyproject.toml maps them).
+``data_dir(name)`` finds whichever is there. Files mvrender generates (solved pose libraries, the demo's
+assets) are written beside the shipped ones when that folder is writable (a checkout), else under
+``cache_dir()``: ``$MVRENDER_CACHE_DIR``, else ``$XDG_CACHE_HOME/mvrender``, else ``~/.cache/mvrender``.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from functools import cache
 from importlib.resources import files
 from pathlib import Path
 
-DATA_FOLDERS = ("kits", "poses", "scenes", "configs", "demo")
+DATA_FOLDERS = ("kits", "poses", "scenes", "configs", "demo", "bodies")
 
 
 @cache
