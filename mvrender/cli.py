@@ -178,10 +178,10 @@ def request(args):
 def cmd_motion(args) -> int:
     from mvrender import pipeline
 
+    pipeline.check_motion_args(args.fps, args.times, args.output)
     song = pipeline.read_song(request(args))
     times = pipeline.motion_times(args.times, song.duration_s, args.fps)
     motion = song.motion(times)
-    args.output.parent.mkdir(parents=True, exist_ok=True)
     motion.save(args.output)
     print(f"{args.output}: {len(times)} samples, {len(motion.joint_names)} joints,"
           f" {len(motion.part_names)} parts, {len(motion.site_names)} sites, {len(motion.events)} events")
@@ -291,6 +291,8 @@ def cmd_poses(args) -> int:
 def cmd_compare(args) -> int:
     from mvrender.video.compare import compare_files
 
+    if args.tolerance is not None and not args.tolerance >= 0:   # nan would let everything pass
+        raise MvrenderError(f"{args.tolerance} is not a number >= 0", field="--tolerance")
     result = compare_files(args.a, args.b, args.diff)
     verdict = ""
     failed = args.tolerance is not None and result.value(args.metric) > args.tolerance

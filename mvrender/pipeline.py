@@ -13,6 +13,8 @@ raises MvrenderError (one line, exit code 2) for bad input before anything is wr
 
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
@@ -134,9 +136,46 @@ def config_of(req: Request) -> Config:
 
 
 # -- stage 2: the Motion ----------------------------------------------------------------------------------
+MAX_FPS = 240.0             # the most frames per second a Motion or a video is sampled at (as render.fps)
+MOTION_BYTES_PER_SAMPLE = 4096   # a Motion sample with the stage's temporaries (2.5 KB measured), rounded up
+
+
+def check_motion_args(fps: float, times_file: Path | None, output: Path) -> None:
+    """``mvrender motion``'s own arguments, checked before anything is read or computed."""
+    output = Path(output)
+    if output.suffix.lower() != ".npz":
+        raise MvrenderError(f"a Motion is written as .npz, got {output.suffix or 'no suffix'}", path=output,
+                            field="-o")
+    if times_file is None and not 1.0 < fps <= MAX_FPS:
+        raise MvrenderError(f"{fps:g} is out of range > 1 and <= {MAX_FPS:g} frames per second",
+                            field="--fps")
+
+
+def check_motion_memory(n_samples: int, field: str | None = None, path: Path | None = None) -> None:
+    """Refuse a Motion that would not fit in half of the memory available now (before allocating it)."""
+    need = n_samples * MOTION_BYTES_PER_SAMPLE
+    available = _available_memory()
+    if need > available / 2:
+        raise MvrenderError(f"{n_samples:,} samples would need about {need / 2**30:.1f} GiB, more than half "
+                            f"of the {available / 2**30:.1f} GiB available", path=path, field=field)
+
+
+def _available_memory() -> int:
+    """Bytes of memory available to a new allocation (MemAvailable), or the machine's total."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
 def motion_times(times_file: Path | None, duration_s: float, fps: float) -> np.ndarray:
     """The times a Motion is sampled at: one per line of ``times_file``, or every frame at ``fps``."""
     if times_file is None:
+        check_motion_memory(int(np.ceil(duration_s * fps)), field="--fps")
         return frame_times(duration_s, fps)
     try:
         times = np.loadtxt(times_file, dtype=np.float64, ndmin=1)
@@ -144,6 +183,7 @@ def motion_times(times_file: Path | None, duration_s: float, fps: float) -> np.n
         raise MvrenderError(f"expected one time in seconds per line ({exc})", path=times_file) from None
     if times.size == 0 or not np.all(np.isfinite(times)) or np.any(times < 0):
         raise MvrenderError("times must be finite seconds >= 0, at least one", path=times_file)
+    check_motion_memory(times.size, path=times_file)
     return times
 
 
@@ -212,6 +252,7 @@ def plan_render(req: Request) -> RenderPlan:
     load_stage(cfg.stage)  # a bad stage file is an error now, not in a worker
     song = read_song(req, kit, profile)
     output, work_dir = _output_paths(req, cfg)
+    check_writable(output, work_dir)
     times = frame_times(max(_video_duration(req, song), 1.0 / cfg.render.fps), cfg.render.fps)
     start, stop = req.frames if req.frames is not None else (0, None)
     stop = len(times) if stop is None else min(stop, len(times))
@@ -229,6 +270,24 @@ def plan_render(req: Request) -> RenderPlan:
                       audio=Path(req.audio) if req.audio is not None else None,
                       audio_offset=float(req.audio_offset), no_audio=bool(req.no_audio),
                       n_song_frames=len(times))
+
+
+def check_writable(output: Path, work_dir: Path) -> None:
+    """Before any frame is rendered: the work dir is a folder (or can be one) and the video's folder takes
+    new files (a file is created there and removed). MvrenderError naming the path otherwise."""
+    if work_dir.exists() and not work_dir.is_dir():
+        raise MvrenderError("is a file; the work dir must be a folder", path=work_dir, field="--work-dir")
+    folder = output.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{output.name}.", suffix=".probe.part"):
+            pass
+    except (FileExistsError, NotADirectoryError):
+        blocker = next(p for p in [folder, *folder.parents] if p.exists())
+        raise MvrenderError(f"cannot write there: {blocker} is a file, not a folder", path=output,
+                            field="-o") from None
+    except OSError as exc:
+        raise MvrenderError(f"cannot write there ({exc.strerror or exc})", path=output, field="-o") from None
 
 
 def _output_paths(req: Request, cfg: Config) -> tuple[Path, Path]:

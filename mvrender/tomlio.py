@@ -21,7 +21,7 @@ M = TypeVar("M", bound=pydantic.BaseModel)
 class Frozen(pydantic.BaseModel):
     """Base for every file-backed model: unknown keys are errors, instances are immutable."""
 
-    model_config = pydantic.ConfigDict(extra="forbid", frozen=True)
+    model_config = pydantic.ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def read_toml(path: Path, error: type[MvrenderError]) -> dict[str, Any]:

@@ -26,7 +26,7 @@ _TYPES = {"int_parsing": "an integer", "int_from_float": "an integer", "int_type
           "float_parsing": "a number", "float_type": "a number", "bool_parsing": "true or false",
           "bool_type": "true or false", "string_type": "a string", "tuple_type": "an array",
           "list_type": "an array", "model_type": "a table", "dict_type": "a table",
-          "model_attributes_type": "a table"}
+          "model_attributes_type": "a table", "finite_number": "a finite number"}
 _BOUNDS = (("ge", True, False), ("gt", True, True), ("le", False, False), ("lt", False, True))
 
 
