@@ -74,9 +74,10 @@ class Motion:
         return self.joint_world[:, list(self.joint_names).index(name)]
 
     def save(self, path: Path) -> None:
-        """Write the .npz atomically (:func:`mvrender.fsio.atomic_path`: whole, or not at all)."""
+        """Write the .npz atomically (:func:`mvrender.fsio.atomic_path`: whole, or not at all), uncompressed:
+        zlib took 3.7 s of a 23-minute song's 5.2 s for a file half the size (68 MB → 33 MB)."""
         with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(tmp, **{f: getattr(self, f) for f in self.__dataclass_fields__})
+            np.savez(tmp, **{f: getattr(self, f) for f in self.__dataclass_fields__})
 
     @classmethod
     def load(cls, path: Path) -> "Motion":

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from mvrender.animation.kinematics import euler_matrices, forward_kinematics, rotations, transform_points
 from mvrender.animation.kit import FOOTBOARD_DOWN_DEG, FOOTBOARD_UP_DEG, Kit, rotation_x
@@ -427,6 +426,9 @@ class Solver:
             return np.concatenate([(tip - target) * 1000.0, (d - direction) * dir_weight,
                                    (x - ref) / 90.0 * w,
                                    self.penetration(limb, world, target_piece) * COLLISION_WEIGHT])
+
+        # imported here: a command that only loads poses skips scipy.optimize's 0.3 s import
+        from scipy.optimize import least_squares
 
         eps = 1e-6
         best = None
