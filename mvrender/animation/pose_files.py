@@ -21,13 +21,16 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from mvrender.animation.kinematics import forward_kinematics
 from mvrender.animation.kit import Kit
 from mvrender.animation.poses import (
     STROKE_HEIGHT,
     Pose,
     PoseLibrary,
     assemble_library,
+    base_angles,
     chain_of,
+    skeleton_for,
     solve_library,
 )
 from mvrender.animation.skeleton import Proportions
@@ -56,16 +59,38 @@ def library_path(kit: Kit, profile: str, directory: Path | None = None) -> Path:
     return (directory or data_dir("poses")) / f"{profile}.{kit.name}.toml"
 
 
-def cached_library_path(kit: Kit, profile: str) -> Path:
-    """The user cache's file of (kit, profile), for libraries solved where the shipped folder is read-only."""
-    return cache_dir() / "poses" / f"{profile}.{kit.name}.toml"
+def cached_library_path(kit: Kit, profile: str, key: str) -> Path:
+    """The user cache's file of (kit, profile) solved for ``key``: named by content, so two kits of one name
+    (a user's copy of a shipped kit with a piece moved) each keep their own library."""
+    return cache_dir() / "poses" / f"{profile}.{kit.name}.{key}.toml"
 
 
-def _places(kit: Kit, profile: str, directory: Path | None) -> list[Path]:
-    """Where a library is looked for, in order (an explicit ``directory`` is the only place)."""
+def is_shipped(kit: Kit, profile) -> bool:
+    """Whether the kit's and the profile's files are the ones in mvrender's own data folders."""
+    def inside(path, folder: str) -> bool:
+        return path is not None and Path(path).resolve().parent == data_dir(folder).resolve()
+    shipped_profile = profile is None or profile.path is None or inside(profile.path, "poses")
+    return inside(kit.path, "kits") and shipped_profile
+
+
+def _places(kit: Kit, profile, key: str, directory: Path | None) -> list[Path]:
+    """Where a library is looked for, in order: an explicit ``directory`` only; else the shipped file (for
+    the shipped kits and profiles), then the cache's file for this content."""
+    name = _profile_terms(profile)[0]
     if directory is not None:
-        return [library_path(kit, profile, directory)]
-    return [library_path(kit, profile), cached_library_path(kit, profile)]
+        return [library_path(kit, name, directory)]
+    cached = cached_library_path(kit, name, key)
+    return [library_path(kit, name), cached] if is_shipped(kit, profile) else [cached]
+
+
+def _target(kit: Kit, profile, places: list[Path], directory: Path | None, resolve: bool) -> Path:
+    """Where a solved library is written: ``directory``; the shipped file only for ``poses solve`` of a
+    shipped kit and profile in a writable checkout; else the cache (a render never rewrites shipped files)."""
+    if directory is not None:
+        return places[0]
+    if resolve and is_shipped(kit, profile) and is_writable(places[0].parent):
+        return places[0]
+    return places[-1]
 
 
 def save_library(lib: PoseLibrary, kit: Kit, path: Path, key: str, profile: str = "default") -> None:
@@ -157,7 +182,7 @@ def library_file(kit: Kit, profile=None, directory: Path | None = None) -> Path 
     """The file the library of (kit, profile) is loaded from now (its key matches), or None."""
     name, proportions, grips, height = _profile_terms(profile)
     key = library_key(kit, proportions, height, grips)
-    for path in _places(kit, name, directory):
+    for path in _places(kit, profile, key, directory):
         doc, _ = read_library_file(path)
         if doc is not None and doc.get("key") == key:
             return path
@@ -172,22 +197,55 @@ def pose_library(kit: Kit, profile=None, directory: Path | None = None, *,
     """
     name, proportions, grips, height = _profile_terms(profile)
     key = library_key(kit, proportions, height, grips)
-    places = _places(kit, name, directory)
+    places = _places(kit, profile, key, directory)
     if not resolve:
         for path in places:
             lib = load_library(kit, path, key, proportions, grips)
             if lib is not None:
                 return lib
-    edits_from = next((p for p in places if p.exists()), places[0])
+    check_reach(kit, proportions, grips)
+    target = _target(kit, profile, places, directory, resolve)
+    edits_from = next((p for p in [target, *places] if p.exists()), target)   # hand edits are kept
     _, edited = read_library_file(edits_from)
     lib = solve_library(kit, proportions, height, grips, keep=edited)
-    target = places[0] if directory is not None or is_writable(places[0].parent) else places[-1]
+    _check_contact(kit, lib)
     try:
         save_library(lib, kit, target, key, name)
     except OSError:
         return lib  # nowhere to write: it still renders, and solves again next time
     # the poses as stored (5 decimals): this run moves exactly as every later run that loads them
     return load_library(kit, target, key, proportions, grips) or lib
+
+
+REACH_SLACK = 0.25       # metres the torso can lean and the clavicle lift towards a piece
+CONTACT_TOLERANCE = 2e-3   # metres: a solved DOWN pose whose stick tip or foot misses by more is refused
+
+
+def check_reach(kit: Kit, proportions: Proportions | None, grips: dict[str, str] | None) -> None:
+    """Before solving: every piece a hand plays is within an arm and a stick of that shoulder (KitError
+    naming the piece, its distance and the reach otherwise)."""
+    sk = skeleton_for(kit, proportions, grips)
+    p = sk.proportions
+    world = forward_kinematics(sk.parents, sk.offsets, base_angles(sk)[None])[0]
+    reach = p.upper_arm + p.forearm + p.hand + p.stick_tip + REACH_SLACK
+    for t, ev in kit.events.items():
+        for limb in (h for h in ev.limbs if h in ("L", "R")):
+            shoulder = world[sk.index(f"shoulder.{limb}"), :3, 3]
+            d = float(np.linalg.norm(kit.hit_point(t) - shoulder))
+            if d > reach:
+                raise KitError(f"{ev.piece} is out of reach: its {t} hit point is {d:.2f} m from the "
+                               f"{'left' if limb == 'L' else 'right'} shoulder, and an arm with its stick "
+                               f"reaches {reach:.2f} m", path=kit.path, field=f"pieces.{ev.piece}.position")
+
+
+def _check_contact(kit: Kit, lib: PoseLibrary) -> None:
+    """After solving: no DOWN pose misses its hit point by more than CONTACT_TOLERANCE (KitError)."""
+    (limb, t), pose = max(lib.down.items(), key=lambda kv: kv[1].error)
+    if pose.error > CONTACT_TOLERANCE:
+        piece = kit.events[t].piece
+        raise KitError(f"{piece} is out of reach: the best {limb} pose for {t} misses its hit point by "
+                       f"{pose.error * 1000:.0f} mm (at most {CONTACT_TOLERANCE * 1000:.0f} mm)",
+                       path=kit.path, field=f"pieces.{piece}.position")
 
 
 def _profile_terms(profile) -> tuple[str, Proportions, dict[str, str], float]:

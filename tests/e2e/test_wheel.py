@@ -129,7 +129,7 @@ def test_a_pose_library_solved_by_an_installed_tool_goes_to_the_user_cache(insta
                   cwd=work)
     assert r.returncode == 0, r.stderr
     cached = list((home / ".cache" / "mvrender" / "poses").glob("*.toml"))
-    assert [p.name for p in cached] == ["tall.rock.toml"]
+    assert len(cached) == 1 and cached[0].name.startswith("tall.rock.")   # named by the kit's content
     assert sorted(p.name for p in (site / "mvrender" / "data" / "poses").iterdir()) == shipped
     # the second run loads it from the cache instead of solving again
     r = _mvrender(installed, "motion", "song.mid", "--profile", "tall.toml", "--fps", "10", "-o", "m2.npz",
