@@ -619,6 +619,7 @@ class RayExecutor(_Dispatcher):
         self._ref_owner: dict = {}           # ObjectRef → (actor key, frame)
         self._next_key = 0
         self._owns_ray = False
+        self._ray_record = None   # ray_local's record of the instance this executor started
         self._actor_cls = None
         self._job_ref = None
         self._max_actors = 0
@@ -636,9 +637,13 @@ class RayExecutor(_Dispatcher):
                 if loopback:  # a driver on a 127.0.0.1 cluster must not announce the machine's own address
                     _loopback_only(ray)
                 if self.address is None:
+                    from mvrender.video import ray_local
+
+                    ray_local.stop_leftovers()   # what a render killed with SIGKILL left running
                     # address="local": always a new instance, even when `ray start` runs a cluster here
                     ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False,
                              _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
+                    self._ray_record = ray_local.record_instance()
                 else:
                     env = self.runtime_env if self.runtime_env is not None else default_runtime_env()
                     ray.init(address=self.address, runtime_env=env or None, log_to_driver=False,
@@ -807,6 +812,10 @@ class RayExecutor(_Dispatcher):
         if self._owns_ray and ray.is_initialized():
             ray.shutdown()
             self._owns_ray = False
+            from mvrender.video import ray_local
+
+            ray_local.forget_instance(self._ray_record)
+            self._ray_record = None
         self._ray = None
 
 

@@ -130,3 +130,36 @@ def test_cli_executor_ray_starts_a_loopback_instance(tmp_path, local_run):
     assert r.returncode == 0, r.stderr
     assert_same_frames(pngs(tmp_path / "c.frames"), local_run[0])
     assert probe_video(out).n_frames == N
+
+
+def test_ray_processes_a_sigkilled_render_left_are_stopped_by_the_next_run(tmp_path):
+    """SIGKILL cannot let a render stop its Ray instance; the next render that starts one stops them."""
+    import json
+
+    from mvrender.video import ray_local
+
+    cache = tmp_path / "cache"
+    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "MVRENDER_CACHE_DIR": str(cache)}
+    cmd = [sys.executable, "-m", "mvrender", "render", str(DEMO_MID), "-o", str(tmp_path / "k.mp4"),
+           "--executor", "ray", "--workers", "1", "--ray-cpus-per-actor", "1", *TINY]
+    proc = subprocess.Popen([*cmd, "--frames", "0:300"], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while not list((tmp_path / "k.frames").glob("0*.png")):   # Ray is up and an actor renders
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline, "the render did not start"
+        time.sleep(0.2)
+    records = list((cache / "ray").glob("*.json"))
+    assert len(records) == 1
+    procs = json.loads(records[0].read_text())["processes"]
+    os.kill(proc.pid, signal.SIGKILL)   # only the render itself: its Ray processes are left running
+    proc.wait(timeout=30)
+    time.sleep(1.0)
+    left = [p for p, start in procs if (st := ray_local._stat(p)) is not None and st[1] == start]
+    assert left, "nothing was left running to test the clean-up on"
+    r = subprocess.run([*cmd, "--frames", "0:2", "--force"], cwd=REPO, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "stopped" in r.stderr and "Ray processes that a killed render had left running" in r.stderr
+    assert not [p for p in left if (st := ray_local._stat(p)) is not None]
+    assert not list((cache / "ray").glob("*.json"))   # the second run's own record went with its Ray
