@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
@@ -328,7 +329,14 @@ def _video_duration(req: Request, song: Song) -> float:
     if audio_s + offset <= 0:
         raise MvrenderError(f"an offset of {offset:g} s leaves none of the {audio_s:.3f} s of audio",
                             path=req.audio, field="--audio-offset")
-    return audio_s + offset
+    end = audio_s + offset
+    played = [e.time_s for e in song.reading.performance.events]
+    lost = sum(t >= end for t in played)
+    if lost:
+        warnings.warn(f"{req.audio}: the audio ends at {end:.2f} s, {max(played) - end:.2f} s before the "
+                      f"last drum hit: the video ends with it, and {lost} of the {len(played)} hits are not "
+                      "in it", RuntimeWarning)
+    return end
 
 
 def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Path, work_dir: Path,

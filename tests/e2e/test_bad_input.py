@@ -58,7 +58,8 @@ def test_a_nan_in_a_kit_is_refused_with_its_key(capsys, tmp_path):
     assert "position = [0.0, 0.14]" in text
     kit.write_text(text.replace("position = [0.0, 0.14]", "position = [nan, 0.14]"))
     (tmp_path / "notemap-gm.toml").write_text((REPO / "kits" / "notemap-gm.toml").read_text())
-    _fails(capsys, "check", DEMO_MID, "--kit", kit, needle=f"{kit}: throne.position.0: nan is not a finite number")
+    _fails(capsys, "check", DEMO_MID, "--kit", kit,
+           needle=f"{kit}: throne.position.0: nan is not a finite number")
 
 
 def test_a_nan_in_a_config_is_refused(capsys, tmp_path):
@@ -79,10 +80,30 @@ def test_a_work_dir_that_is_a_file(capsys, tmp_path):
 def test_an_unwritable_output_is_found_before_rendering(capsys, tmp_path, where):
     (tmp_path / "a-file").write_text("")
     out = where.format(tmp=tmp_path)
-    _fails(capsys, "render", DEMO_MID, "-o", out, "--frames", "0:2", "--quiet", needle=f"{out}: -o: cannot write")
+    _fails(capsys, "render", DEMO_MID, "-o", out, "--frames", "0:2", "--quiet",
+           needle=f"{out}: -o: cannot write")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]   # no work dir, no frames
 
 
 def test_set_under_a_value_names_set_and_the_file(capsys, tmp_path):
     _fails(capsys, "still", DEMO_MID, "--time", "1", "-o", tmp_path / "s.png", "--set", "render.width.x=3",
            needle="configs/preview.toml: --set: render.width.x: render.width is 640, not a table")
+
+
+def test_audio_shorter_than_the_drums_says_what_is_lost(capsys, tmp_path):
+    import wave
+
+    import numpy as np
+
+    short = tmp_path / "short.wav"
+    with wave.open(str(short), "wb") as w:
+        w.setnchannels(1), w.setsampwidth(2), w.setframerate(44100)
+        w.writeframes(np.zeros(44100 * 5, dtype="<i2").tobytes())
+    lost = (f"{short}: the audio ends at 5.00 s, 10.00 s before the last drum hit: the video ends with it, "
+            "and 83 of the 118 hits are not in it")
+    with pytest.warns(RuntimeWarning) as caught:
+        rc = main(["render", str(DEMO_MID), "--audio", str(short), "-o", str(tmp_path / "s.mp4"), "--frames",
+                   "0:2", "--config", "draft", "--set", "render.width=32", "--set", "render.height=18",
+                   "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    assert lost in [str(w.message) for w in caught]
