@@ -14,10 +14,11 @@ drummer keep the light the floor bounces onto them. The frame renderer (video/fr
 channels into straight-alpha RGBA.
 
 Channels of a render (after R, G, B, A, premultiplied): ``FLOOR_CHANNELS`` = the share of camera rays
-whose first hit is the floor, and the pixel's mean ``lit`` and ``shadowed`` luminance. Measured on the
-demo at 640×360, 4 spp, three-quarter rig: this costs less than the opaque frame (the floor's pixels,
-most of the frame, are not path traced), and ``LIGHT_SAMPLES`` = 2 light samples per floor hit give a
-shadow within 0.04 RMS of a 64-spp reference before denoising, 0.008 after.
+whose first hit is the floor, and the pixel's mean ``lit`` and ``shadowed`` luminance (video/frames.py
+``floor_shadow`` for what 2 light samples per floor hit give). Measured on the demo at 640×360, 4 spp, 2
+sub-frames, side by side in one process: a transparent frame costs ~0.85× the opaque one with the floor
+(``mi.render`` 0.66 s against 0.80 s: the floor's pixels, most of the frame, are not path traced; then
+0.21 s against 0.19 s of denoising and tonemapping) and ~0.8× without it.
 """
 
 from __future__ import annotations

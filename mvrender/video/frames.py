@@ -246,24 +246,38 @@ def alpha_frame(img: np.ndarray, denoiser, mode: str = "filmic", exposure: float
 
     Returns (linear (H, W, 4) float32 premultiplied RGBA, sRGB (H, W, 4) uint8 with straight alpha: what
     PNG, ProRes 4444 and VP9 expect). The colour (premultiplied, over black) is denoised, the alpha is
-    not; the shadow on the floor (shadowed / lit, a black layer under the drummer) is denoised on its own.
+    not; the shadow on the floor (a black layer under the drummer, see floor_shadow) is smoothed on its own.
     The colour is tonemapped un-premultiplied, then laid over the shadow in display space, the way an
     editor composites the frame."""
     rgb = img[..., :3] if denoiser is None else denoiser(np.ascontiguousarray(img[..., :3]))
     a = np.clip(img[..., 3], 0.0, 1.0)
     rgb = rgb * (a > 0)[..., None]          # nothing where no camera ray hit (the denoiser may spread)
     shadow = np.zeros_like(a)
-    if img.shape[-1] >= 7:
-        floor, lit, shadowed = img[..., 4], img[..., 5], img[..., 6]
-        shadow = floor * np.clip(shadowed / np.maximum(lit, 1e-12), 0.0, 1.0) * (lit > 0)
-        if denoiser is not None:
-            shadow = denoiser(np.ascontiguousarray(np.repeat(shadow[..., None], 3, -1))).mean(-1)
+    if img.shape[-1] >= 7 and img[..., 4].any():
+        shadow = floor_shadow(img[..., 4], img[..., 5], img[..., 6], smooth=denoiser is not None)
         shadow = np.clip(shadow, 0.0, 1.0 - a)
     alpha = a + shadow
     colour = display(rgb / np.maximum(a, 1e-6)[..., None], mode, exposure)
     straight = colour * (a / np.maximum(alpha, 1e-6))[..., None]
     linear = np.concatenate([rgb, alpha[..., None]], -1).astype(np.float32)
     return linear, np.concatenate([_to_8bit(straight), _to_8bit(alpha)[..., None]], -1)
+
+
+SHADOW_SIGMA = 2.0   # pixels
+
+
+def floor_shadow(floor: np.ndarray, lit: np.ndarray, shadowed: np.ndarray, smooth: bool) -> np.ndarray:
+    """(H, W) opacity of the floor's shadow: the share of the direct light that the kit and the drummer
+    block (shadowed / lit), times the share of the pixel that is floor. ``smooth``: averaged over a
+    Gaussian of SHADOW_SIGMA pixels, weighted by the floor's share, so nothing spreads from the drummer.
+    Measured on the demo at 640×360, 4 spp, 2 light samples: 0.043 RMS from a 64-spp shadow raw, 0.011
+    smoothed (in ~10 ms), 0.010 through OIDN (in ~0.35 s)."""
+    s = floor * np.clip(shadowed / np.maximum(lit, 1e-12), 0.0, 1.0) * (lit > 0)
+    if smooth:
+        from scipy.ndimage import gaussian_filter
+
+        s = floor * gaussian_filter(s, SHADOW_SIGMA) / np.maximum(gaussian_filter(floor, SHADOW_SIGMA), 1e-6)
+    return s
 
 
 def write_still(output: Path, linear: np.ndarray, rgb: np.ndarray, exr_half: bool = True) -> Path:
