@@ -152,13 +152,14 @@ def check_motion_args(fps: float, times_file: Path | None, output: Path) -> None
                             field="--fps")
 
 
-def check_motion_memory(n_samples: int, field: str | None = None, path: Path | None = None) -> None:
+def check_motion_memory(n_samples: int, field: str | None = None, path: Path | None = None,
+                        unit: str = "samples") -> None:
     """Refuse a Motion that would not fit in half of the memory available now (before allocating it)."""
     need = n_samples * MOTION_BYTES_PER_SAMPLE
     available = _available_memory()
     if need > available / 2:
-        raise MvrenderError(f"{n_samples:,} samples would need about {need / 2**30:.1f} GiB, more than half "
-                            f"of the {available / 2**30:.1f} GiB available", path=path, field=field)
+        raise MvrenderError(f"{n_samples:,} {unit} would need about {need / 2**30:.1f} GiB of Motion, more "
+                            f"than half of the {available / 2**30:.1f} GiB available", path=path, field=field)
 
 
 def _available_memory() -> int:
@@ -254,23 +255,30 @@ def plan_render(req: Request) -> RenderPlan:
     song = read_song(req, kit, profile)
     output, work_dir = _output_paths(req, cfg)
     check_writable(output, work_dir)
-    times = frame_times(max(_video_duration(req, song), 1.0 / cfg.render.fps), cfg.render.fps)
+    fps = cfg.render.fps
+    n_frames = _frame_count(max(_video_duration(req, song), 1.0 / fps), fps)
     start, stop = req.frames if req.frames is not None else (0, None)
-    stop = len(times) if stop is None else min(stop, len(times))
+    stop = n_frames if stop is None else min(stop, n_frames)
     if start >= stop:
-        raise MvrenderError(f"frames {start}:{stop} are outside the song's {len(times)} frames",
+        raise MvrenderError(f"frames {start}:{stop} are outside the song's {n_frames} frames",
                             field="--frames")
+    check_motion_memory(stop - start, field="--frames" if req.frames is not None else None, unit="frames")
     executor = make_executor(req.executor)
-    # The Motion of the whole song (it is cheap): Motion frame i is song frame i, so a frame's pixels
-    # (and its sampler seed) do not depend on which stretch of the song a run renders.
-    motion = song.motion(times)
+    # The Motion of the frames to render, at the song's frame times (song frame i at i / fps): a frame's
+    # pixels (and its sampler seed) do not depend on which stretch of the song a run renders.
+    motion = song.motion(np.arange(start, stop, dtype=np.float64) / fps)
     spec = _job_spec(req, song, cfg, motion, output, work_dir, range(start, stop))
     job = SceneJob(plan=scene_plan(song, cfg, motion.events), motion=motion, motion_at=song.motion_at(),
-                   variant=req.variant)
+                   variant=req.variant, first_frame=start)
     return RenderPlan(spec=spec, job=job, executor=executor, song=song,
                       audio=Path(req.audio) if req.audio is not None else None,
                       audio_offset=float(req.audio_offset), no_audio=bool(req.no_audio),
-                      n_song_frames=len(times))
+                      n_song_frames=n_frames)
+
+
+def _frame_count(duration_s: float, fps: float) -> int:
+    """Frames of a video ``duration_s`` long (as many as ``animation.perform.frame_times`` gives)."""
+    return max(1, int(np.ceil(duration_s * fps - 1e-9)))
 
 
 def check_writable(output: Path, work_dir: Path) -> None:

@@ -67,9 +67,10 @@ class SceneJob:
     """
 
     plan: ScenePlan
-    motion: Motion               # the whole song: Motion frame i is song frame i
+    motion: Motion               # the frames to render: Motion frame i is song frame first_frame + i
     motion_at: Callable[[np.ndarray], Motion] | None = None
     variant: str | None = None   # None: cuda_ad_rgb when there is a GPU, else llvm_ad_rgb
+    first_frame: int = 0
 
     @property
     def cfg(self) -> Config:
@@ -105,7 +106,7 @@ class FrameWorker:
             dr.set_thread_count(int(threads))
         self.renderer = FrameRenderer(job.plan, job.motion, job.motion_at, variant)
         self.variant = variant
-        self.n_frames = len(job.motion.frame_times)
+        self.first, self.n_frames = int(job.first_frame), len(job.motion.frame_times)
         out = job.cfg.output
         self.exr = np.float16 if getattr(out, "exr", False) and getattr(out, "exr_half", True) else \
             (np.float32 if getattr(out, "exr", False) else None)
@@ -114,9 +115,10 @@ class FrameWorker:
         """Song frame i → (H, W, 3) uint8 sRGB (rendered, denoised, tonemapped), (H, W, 4) with straight
         alpha for ``output.alpha``; with ``output.exr`` the pair (sRGB, linear float16/32: (H, W, 3) RGB or
         (H, W, 4) premultiplied RGBA) for the EXR sequence."""
-        if not 0 <= i < self.n_frames:
-            raise IndexError(f"frame {i} is outside the song's {self.n_frames} frames")
-        lin, rgb = self.renderer.render(int(i))
+        if not self.first <= i < self.first + self.n_frames:
+            last = self.first + self.n_frames - 1
+            raise IndexError(f"frame {i} is outside the job's frames {self.first}..{last}")
+        lin, rgb = self.renderer.render(int(i) - self.first)
         rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
         return rgb if self.exr is None else (rgb, np.ascontiguousarray(lin, dtype=self.exr))
 

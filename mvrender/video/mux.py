@@ -180,8 +180,8 @@ class VideoWriter:
         filters = []
         off = self.audio_offset_s
         sr = self.audio_info.sample_rate
-        if round(off * sr) > 0:
-            filters.append(f"adelay=delays={round(off * sr)}S:all=1")
+        if round(off * sr) > 0:   # no longer than the video: adelay buffers what it delays
+            filters.append(f"adelay=delays={min(round(off * sr), round(duration_s * sr) + 1)}S:all=1")
         elif round(off * sr) < 0:
             filters.append(f"atrim=start_sample={round(-off * sr)}")
             filters.append("asetpts=PTS-STARTPTS")

@@ -107,3 +107,21 @@ def test_audio_shorter_than_the_drums_says_what_is_lost(capsys, tmp_path):
                    "--quiet"])
     assert rc == 0, capsys.readouterr().err
     assert lost in [str(w.message) for w in caught]
+
+
+def test_a_huge_audio_offset_renders_the_frames_asked_for_without_materialising_the_rest(capsys, tmp_path):
+    from mvrender.video.mux import probe_video
+
+    out = tmp_path / "late.mp4"
+    rc = main(["render", str(DEMO_MID), "--audio", str(REPO / "demo" / "demo.wav"), "--audio-offset", "1e9",
+               "-o", str(out), "--frames", "0:3", "--config", "draft", "--set", "render.width=32", "--set",
+               "render.height=18", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    info = probe_video(out)
+    assert info.n_frames == 3 and info.has_audio   # the audio starts long after these frames: silence
+
+
+def test_a_whole_video_too_long_to_hold_is_refused(capsys, tmp_path):
+    _fails(capsys, "render", DEMO_MID, "--audio", REPO / "demo" / "demo.wav", "--audio-offset", "1e9", "-o",
+           tmp_path / "late.mp4", "--config", "draft", "--quiet", needle="frames would need about")
+    assert not list(tmp_path.iterdir())
