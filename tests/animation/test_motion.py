@@ -169,7 +169,7 @@ def test_motion_save_is_atomic(tmp_path, monkeypatch):
         Path(file).write_bytes(b"PK\x03\x04 half")
         raise OSError("disk full")
 
-    monkeypatch.setattr(np, "savez_compressed", half_written)
+    monkeypatch.setattr(np, "savez", half_written)
     with pytest.raises(OSError, match="disk full"):
         m.save(target)
     assert [p.name for p in target.parent.iterdir()] == ["m.npz"]   # no temp file left behind
