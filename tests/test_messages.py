@@ -86,9 +86,9 @@ KIT_MISTAKES = [  # (old, new, the message after the file name)
     ("diameter = 0.3556", "diameter = 5.0",
      r"pieces\.snare\.diameter: 5\.0 is out of range > 0\.05 and < 1\.2"),
     ("diameter = 0.3556", 'diameter = "big"', r"pieces\.snare\.diameter: 'big' is not a number"),
-    ('kind = "snare"', 'kind = "snare"\ncolour = 1',
-     r"pieces\.snare\.colour: unknown key \(allowed: alpha_max, beta, depth, diameter, eta, kind, material, "
-     r"mesh, open_gap, position, stand, tilt\)"),
+    ('kind = "snare"', 'kind = "snare"\ncolor = "#ffffff"',
+     r"pieces\.snare\.color: unknown key \(allowed: alpha_max, bell, beta, colour, depth, diameter, eta, "
+     r"finish, front_head, head, kind, material, mesh, open_gap, position, reso_head, stand, tilt\)"),
     ('kind = "snare"', 'kind = "drum"',
      r"pieces\.snare\.kind: 'drum' is not allowed \(allowed: 'kick', 'snare', 'tom', 'floortom', 'hihat', "
      r"'cymbal' or 'cowbell'\)"),
@@ -114,7 +114,7 @@ STAGE_MISTAKES = [
     ('name = "key"', 'name = "key"\nfoo = 1',
      r"lights\.0\.foo: unknown key \(allowed: colour, name, position, radiance, size, target\)"),
     ("[backdrop]", "[backdrop]\nfoo = 1",
-     r"backdrop\.foo: unknown key \(allowed: distance, height, material, width\)"),
+     r"backdrop\.foo: unknown key \(allowed: distance, fold_depth, folds, height, material, width\)"),
     ("size = [14.0, 14.0]", "size = [14.0]", r"floor\.size: \[14\.0\] has too few elements \(must have 2\)"),
     ("size = [1.6, 1.6]", "size = [1.6, 1.6, 1]", r"lights\.0\.size: \[1\.6, 1\.6, 1\] must have 2 elements"),
     ("environment = 0.035", "environment = { a = 1 }", r"environment: a table is not a number"),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import pydantic
@@ -26,6 +26,10 @@ PieceKind = Literal["kick", "snare", "tom", "floortom", "hihat", "cymbal", "cowb
 Zone = Literal["centre", "rim", "bell", "bow", "edge"]
 LimbName = Literal["L", "R", "LF", "RF"]
 Vec3 = tuple[float, float, float]
+Finish = Literal["lacquer", "sparkle", "wood", "wrap", "traditional", "brilliant"]
+DRUM_FINISHES = ("lacquer", "sparkle", "wood", "wrap")
+CYMBAL_FINISHES = ("traditional", "brilliant")
+HeadKind = Literal["coated", "clear", "black"]
 
 
 class Piece(Frozen):
@@ -43,6 +47,21 @@ class Piece(Frozen):
     alpha_max: float | None = pydantic.Field(None, ge=0.0, le=45.0, description="degrees")
     beta: float | None = pydantic.Field(None, gt=0.0, description="rad/s")
     open_gap: float = pydantic.Field(0.018, ge=0.0, lt=0.1, description="hi-hat: top lift when open, m")
+    # the look (not the geometry: a pose library does not depend on it)
+    finish: Finish | None = pydantic.Field(
+        None, description="drums: lacquer, sparkle, wood, wrap; cymbals: traditional, brilliant; "
+                           "replaces material")
+    colour: str | None = pydantic.Field(None, pattern=r"^#[0-9a-fA-F]{6}$",
+                                        description='the finish colour, "#rrggbb" (sRGB)')
+    bell: Literal["smooth", "hammered"] = "smooth"
+    head: HeadKind | None = pydantic.Field(None, description="drums: the batter head (default coated)")
+    reso_head: HeadKind | None = pydantic.Field(
+        None, description="drums: the resonant head (default black on a kick, clear on a tom, else coated)")
+    front_head: str | None = pydantic.Field(
+        None, description="kick: an image (PNG with alpha) on the front head, relative to the kit file")
+
+    LOOK_FIELDS: ClassVar[frozenset[str]] = frozenset({"finish", "colour", "bell", "head", "reso_head",
+                                                       "front_head"})
 
 
 class EventSpec(Frozen):
@@ -106,6 +125,7 @@ FOOT_BALL_ON_BOARD = 0.21   # metres from the heel hinge to where the ball of th
 FOOT_SOLE = 0.03            # metres from the board surface to the toe joint (sole thickness)
 BEATER_REST_DEG = 32.0       # beater tilted back towards the drummer at rest
 CYMBAL_KINDS = ("cymbal", "hihat")
+DRUM_KINDS = ("kick", "snare", "tom", "floortom")
 CYMBAL_THICKNESS = 0.002
 
 
@@ -121,6 +141,19 @@ def cymbal_top(diameter: float, r: float | np.ndarray) -> float | np.ndarray:
     bell = hb * np.cos(0.5 * np.pi * np.minimum(r, rb) / rb) ** 2
     out = np.where(r < rb, bell, -0.07 * (r - rb))
     return float(out) if out.ndim == 0 else out
+
+
+def _check_image(path: Path, kit_path: Path, field: str) -> None:
+    """KitError (naming the kit file and ``field``) unless ``path`` is an image Pillow can decode."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not path.is_file():
+        raise KitError(f"image {str(path)!r} not found", path=kit_path, field=field)
+    try:
+        with Image.open(path) as im:
+            im.load()
+    except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError) as exc:
+        raise KitError(f"cannot read the image {str(path)!r}: {exc}", path=kit_path, field=field) from None
 
 
 def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
@@ -183,6 +216,8 @@ class Kit:
         for name, pedal in self.spec.pedals.items():
             if pedal.piece not in self.pieces:
                 raise KitError(f"piece {pedal.piece!r} is not defined", path=p, field=f"pedals.{name}.piece")
+        for name, pc in self.pieces.items():
+            self._check_look(name, pc)
         merged = dict(gm)
         for k, v in self.spec.notes.items():
             if not k.isdigit() or not 0 <= int(k) <= 127:
@@ -190,6 +225,39 @@ class Kit:
             merged[int(k)] = v
         self.note_map = {n: self.resolve(t) for n, t in merged.items() if self.resolve(t)}
         self.td11 = {n: self.resolve(t) for n, t in td11.items() if self.resolve(t)}
+
+    def _check_look(self, name: str, pc: Piece) -> None:
+        """Finish, colour, bell and heads fit the piece's kind; a front-head image is there and readable."""
+        drum, cymbal = pc.kind in DRUM_KINDS, pc.kind in CYMBAL_KINDS
+        field = f"pieces.{name}"
+        if pc.finish is not None and not (drum and pc.finish in DRUM_FINISHES
+                                          or cymbal and pc.finish in CYMBAL_FINISHES):
+            allowed = DRUM_FINISHES if drum else CYMBAL_FINISHES if cymbal else ()
+            raise KitError(f"{pc.finish!r} is not a finish of a {pc.kind} "
+                           f"(allowed: {', '.join(allowed) if allowed else 'none, use material'})",
+                           path=self.path, field=f"{field}.finish")
+        if pc.colour is not None and pc.finish not in DRUM_FINISHES:
+            raise KitError("a colour needs a drum finish (finish = lacquer, sparkle, wood or wrap)",
+                           path=self.path, field=f"{field}.colour")
+        if pc.bell != "smooth" and not cymbal:
+            raise KitError(f"only cymbals have a bell, not a {pc.kind}", path=self.path,
+                           field=f"{field}.bell")
+        for key in ("head", "reso_head"):
+            if getattr(pc, key) is not None and not drum:
+                raise KitError(f"only drums have heads, not a {pc.kind}", path=self.path,
+                               field=f"{field}.{key}")
+        if pc.front_head is not None:
+            if pc.kind != "kick":
+                raise KitError("only a kick has a front head", path=self.path, field=f"{field}.front_head")
+            _check_image(self.front_head_path(name), self.path, f"{field}.front_head")
+
+    def front_head_path(self, name: str) -> Path | None:
+        """The image on piece ``name``'s front head (``front_head``, relative to the kit file), or None."""
+        image = self.pieces[name].front_head
+        if image is None:
+            return None
+        path = Path(image).expanduser()
+        return path if path.is_absolute() else self.path.parent / path
 
     def resolve(self, event_type: str) -> str | None:
         """The kit's event type for a paper event type (through aliases), or None if unplayable."""

@@ -22,7 +22,7 @@ import numpy as np
 import tomli_w
 
 from mvrender.animation.kinematics import forward_kinematics
-from mvrender.animation.kit import Kit
+from mvrender.animation.kit import Kit, Piece
 from mvrender.animation.poses import (
     STROKE_HEIGHT,
     Pose,
@@ -43,9 +43,11 @@ LIMBS = ("L", "R", "LF", "RF")
 
 
 def library_key(kit: Kit, proportions: Proportions, stroke_height: float, grips: dict[str, str]) -> str:
-    """Hash of everything a solve depends on: kit geometry and events, body, grips, stroke height, solver."""
+    """Hash of everything a solve depends on: kit geometry and events, body, grips, stroke height, solver
+    (not the pieces' finishes and heads)."""
     h = hashlib.sha256()
-    h.update(kit.spec.model_dump_json(include={"pieces", "events", "pedals", "throne"}).encode())
+    h.update(kit.spec.model_dump_json(include={"pieces", "events", "pedals", "throne"},
+                                      exclude={"pieces": {"__all__": Piece.LOOK_FIELDS}}).encode())
     h.update(repr((proportions, stroke_height, sorted(grips.items()), SOLVER_VERSION)).encode())
     return h.hexdigest()[:16]
 

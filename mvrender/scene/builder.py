@@ -17,7 +17,7 @@ from mvrender.animation.skeleton import Skeleton
 from mvrender.scene.body_meshes import body_meshes, stick_meshes
 from mvrender.scene.kit_meshes import kit_meshes
 from mvrender.scene.materials import MATERIALS
-from mvrender.scene.shapes import MeshPart, mesh_arrays
+from mvrender.scene.shapes import MeshPart, render_arrays
 from mvrender.scene.stage import Stage, stage_meshes
 
 
@@ -31,6 +31,7 @@ class MovingGroup:
     local_vertices: list[np.ndarray]   # per piece (V_i, 3) in the attach frame
     local_normals: list[np.ndarray]    # per piece (V_i, 3)
     faces: np.ndarray                  # (F, 3) uint32 over the concatenated vertices
+    uv: np.ndarray | None = None       # (V, 2) texture coordinates of the concatenated vertices, or none
 
 
 @dataclass
@@ -38,6 +39,8 @@ class SceneParts:
     static: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
     """mesh name → (world vertices (V, 3), normals (V, 3), faces (F, 3))"""
     static_material: dict[str, str] = field(default_factory=dict)
+    static_uv: dict[str, np.ndarray | None] = field(default_factory=dict)
+    """mesh name → (V, 2) texture coordinates, or None (no part of that mesh has a UV map)"""
     moving: dict[str, MovingGroup] = field(default_factory=dict)
 
     @property
@@ -58,10 +61,13 @@ def collect_parts(kit: Kit, skeleton: Skeleton, stage: Stage, detail: float = 1.
     out = SceneParts()
     static: dict[str, list[tuple]] = {}
     moving: dict[str, list[tuple[MeshPart, tuple]]] = {}
+    uvs: dict[tuple[bool, str], list] = {}
     for p in pieces:
         if p.material not in MATERIALS:
             raise KeyError(f"mesh {p.name!r} uses unknown material {p.material!r}")
-        arrays = mesh_arrays(p.mesh)   # crease-aware normals: crisp caps, smooth curves
+        *arrays, uv = render_arrays(p)   # crease-aware normals: crisp caps, smooth curves
+        arrays = tuple(arrays)
+        uvs.setdefault((p.attach is None, p.material), []).append((len(arrays[0]), uv))
         if p.attach is None:
             static.setdefault(p.material, []).append(arrays)
         else:
@@ -70,13 +76,23 @@ def collect_parts(kit: Kit, skeleton: Skeleton, stage: Stage, detail: float = 1.
         name = f"static_{_safe(mat)}"
         out.static[name] = _concat(arrays)
         out.static_material[name] = mat
+        out.static_uv[name] = _concat_uv(uvs[(True, mat)])
     for mat, items in moving.items():
         name = f"moving_{_safe(mat)}"
         _, _, faces = _concat([a for _, a in items])
         out.moving[name] = MovingGroup(name, mat, [p.attach for p, _ in items],
                                        [a[0].astype(np.float64) for _, a in items],
-                                       [a[1].astype(np.float64) for _, a in items], faces)
+                                       [a[1].astype(np.float64) for _, a in items], faces,
+                                       _concat_uv(uvs[(False, mat)]))
     return out
+
+
+def _concat_uv(uvs: list[tuple[int, np.ndarray | None]]) -> np.ndarray | None:
+    """The texture coordinates of concatenated parts ((vertex count, uv or None) each), zeros where a
+    part has none; None when none has any."""
+    if all(uv is None for _, uv in uvs):
+        return None
+    return np.concatenate([uv if uv is not None else np.zeros((n, 2), np.float32) for n, uv in uvs])
 
 
 def _concat(arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):
@@ -86,17 +102,21 @@ def _concat(arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):
             np.concatenate([f.astype(np.int64) + b for (_, _, f), b in zip(arrays, base)]).astype(np.uint32))
 
 
-def mitsuba_mesh(name: str, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray, bsdf):
-    """A Mitsuba mesh filled from numpy arrays, with a BSDF object."""
+def mitsuba_mesh(name: str, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray, bsdf,
+                 uv: np.ndarray | None = None):
+    """A Mitsuba mesh filled from numpy arrays, with a BSDF object (and texture coordinates ``uv``)."""
     import mitsuba as mi
 
     props = mi.Properties()
     props["bsdf"] = bsdf
-    mesh = mi.Mesh(name, len(vertices), len(faces), props=props, has_vertex_normals=True)
+    mesh = mi.Mesh(name, len(vertices), len(faces), props=props, has_vertex_normals=True,
+                   has_vertex_texcoords=uv is not None)
     params = mi.traverse(mesh)
     params["vertex_positions"] = mi.Float(np.ascontiguousarray(vertices, dtype=np.float32).ravel())
     params["vertex_normals"] = mi.Float(np.ascontiguousarray(normals, dtype=np.float32).ravel())
     params["faces"] = mi.UInt32(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
+    if uv is not None:
+        params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(uv, dtype=np.float32).ravel())
     params.update()
     return mesh
 
@@ -110,9 +130,9 @@ def scene_dict(parts: SceneParts, stage: Stage, sensor: dict, integrator: dict,
              set(parts.static_material.values()) | {g.material for g in parts.moving.values()}}
     d: dict = {"type": "scene", "integrator": integrator, "sensor": sensor}
     for name, (v, n, f) in parts.static.items():
-        d[name] = mitsuba_mesh(name, v, n, f, bsdfs[parts.static_material[name]])
+        d[name] = mitsuba_mesh(name, v, n, f, bsdfs[parts.static_material[name]], parts.static_uv.get(name))
     for name, g in parts.moving.items():
         v, n = initial_moving[name]
-        d[name] = mitsuba_mesh(name, v, n, g.faces, bsdfs[g.material])
+        d[name] = mitsuba_mesh(name, v, n, g.faces, bsdfs[g.material], g.uv)
     d.update(stage.emitters())
     return d

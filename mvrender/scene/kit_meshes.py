@@ -43,10 +43,12 @@ from mvrender.animation.kit import (
     cymbal_top,
 )
 from mvrender.errors import KitError, SceneError
+from mvrender.scene.finishes import SHELL_TILE, cymbal_material, head_materials, needs_uv, shell_material
 from mvrender.scene.materials import MATERIALS
 from mvrender.scene.shapes import (
     MeshPart,
     PartCollector,
+    UVMap,
     apply_point,
     box,
     capsule,
@@ -97,30 +99,42 @@ def _lug_count(pc: Piece) -> int:
     return 6 if pc.diameter < 0.33 else (8 if pc.diameter < 0.5 else 10)
 
 
-def _drum(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float,
-          head_mat: str = "head.coated") -> None:
+def _uv(material: str, kind: str, frame: np.ndarray, size: float, turns: int = 1) -> UVMap | None:
+    """A UV map for a part whose material reads texture coordinates (finishes.needs_uv), else None."""
+    return UVMap(kind, frame, size, turns) if needs_uv(material) else None
+
+
+def _shell_uv(material: str, T: np.ndarray, diameter: float) -> UVMap | None:
+    """Around a shell: a texture tile per ~SHELL_TILE metres, a whole number of tiles per turn."""
+    return _uv(material, "cylinder", T, SHELL_TILE, max(1, round(math.pi * diameter / SHELL_TILE)))
+
+
+def _drum(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float) -> None:
     T = kit.piece_world(name)
     R = 0.5 * pc.diameter
     depth = pc.depth if pc.depth > 0.04 else max(0.08, 0.6 * R)
     kick = pc.kind == "kick"
     n = tess(80, detail, 24, 4)
     nh = tess(8, detail, 4)
-    shell_mat = pc.material
+    shell_mat = shell_material(pc)
+    head_mat, reso_mat = head_materials(kit, name)
     hw = "chrome"
+    shell_uv = _shell_uv(shell_mat, T, pc.diameter)
 
-    def put(part, mat, *meshes):
-        acc.add(f"{name}.{part}", mat, None, *[transformed(m, T) for m in meshes])
+    def put(part, mat, *meshes, uv=None):
+        acc.add(f"{name}.{part}", mat, None, *[transformed(m, T) for m in meshes], uv=uv)
 
     # shell (open tube with wall thickness), heads, hoops
     wall = 0.008 if kick else 0.007
     put("shell", shell_mat, lathe([(R - 0.001 - wall, -depth + 0.005), (R - 0.001, -depth + 0.005),
-                                   (R - 0.001, -0.005), (R - 0.001 - wall, -0.005)], n))
+                                   (R - 0.001, -0.005), (R - 0.001 - wall, -0.005)], n), uv=shell_uv)
     put("head.batter", head_mat, lathe(_head_profile(R, 0.0, 1.0), n))
-    reso_mat = "lacquer.black" if kick else ("head.clear" if pc.kind == "tom" else head_mat)
-    put("head.reso", reso_mat, lathe(_head_profile(R, -depth, -1.0), n))
+    reso_frame = T @ matrix4(None, [0.0, -depth, 0.0])
+    put("head.reso", reso_mat, lathe(_head_profile(R, -depth, -1.0), n),
+        uv=_uv(reso_mat, "planar", reso_frame, R))
     if kick:
         put("hoops", shell_mat, lathe(_wood_hoop_profile(R, 0.0, 1.0), n),
-            lathe(_wood_hoop_profile(R, -depth, -1.0), n))
+            lathe(_wood_hoop_profile(R, -depth, -1.0), n), uv=shell_uv)
     else:
         put("hoops", hw, lathe(_hoop_profile(R, 0.0, 1.0), n), lathe(_hoop_profile(R, -depth, -1.0), n))
 
@@ -325,15 +339,24 @@ def _cymbal(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, f
     """A cymbal (moving part) on its stand (static)."""
     D = pc.diameter
     part = f"part:cymbal.{name}"
-    acc.add(f"{name}.cymbal", pc.material, part, _cymbal_mesh(D, detail))
+    mat = cymbal_material(pc)
+    acc.add(f"{name}.cymbal", mat, part, _cymbal_mesh(D, detail, sections=_sections(mat)),
+            uv=_uv(mat, "polar", np.eye(4), 0.5 * D))
     acc.add(f"{name}.nut", "chrome", part, *_cymbal_top_hardware(D, detail))
     y0, y1 = float(cymbal_top(D, 0.014)) - 0.0008, float(cymbal_top(D, 0.0)) + 0.009
     acc.add(f"{name}.felt.top", "felt", part, lathe(cylinder_profile(0.014, y0, y1), tess(20, detail, 10)))
     _cymbal_felt_stack(acc, name, kit.piece_world(name), D, detail, part, floor, pc.stand)
 
 
+GROOVED_SECTIONS = 192   # around a cymbal with lathe grooves (their highlight shows coarser facets)
+
+
+def _sections(material: str) -> int:
+    return GROOVED_SECTIONS if needs_uv(material) else 80
+
+
 def _cymbal_mesh(D: float, detail: float, hole: float = 0.0065, mirror_about: float | None = None,
-                 gap: float = 0.0) -> trimesh.Trimesh:
+                 gap: float = 0.0, sections: int = 80) -> trimesh.Trimesh:
     """Lathe of ``cymbal_top`` (exact top surface) with thickness CYMBAL_THICKNESS.
 
     ``mirror_about``: mirror the solid about the plane y = mirror_about (a hi-hat bottom, bell down),
@@ -341,7 +364,7 @@ def _cymbal_mesh(D: float, detail: float, hole: float = 0.0065, mirror_about: fl
     """
     R = 0.5 * D
     rb = 0.2 * R
-    n = tess(80, detail, 24, 4)
+    n = tess(sections, detail, 24, 4)
     nb = tess(9, detail, 5)
     bell = list(hole + (rb - hole) * (1 - np.cos(np.linspace(0.0, 0.5 * np.pi, nb + 1))))
     bow = list(np.linspace(rb, R, 3)[1:])
@@ -376,7 +399,9 @@ def _hihat(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, fl
     R = 0.5 * D
     part = "part:hihat.top"
     Tc = CYMBAL_THICKNESS
-    acc.add(f"{name}.top", pc.material, part, _cymbal_mesh(D, detail))
+    mat = cymbal_material(pc)
+    acc.add(f"{name}.top", mat, part, _cymbal_mesh(D, detail, sections=_sections(mat)),
+            uv=_uv(mat, "polar", np.eye(4), R))
     y_top = float(cymbal_top(D, 0.0))
     n = tess(18, detail, 8)
     clutch = [rod([0, -0.14, 0], [0, y_top + 0.075, 0], 0.0032, 8),                  # pull rod
@@ -392,8 +417,10 @@ def _hihat(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, fl
     # bottom cymbal: the top's underside mirrored about its edge plane, so the two touch at the rim
     y_edge = float(cymbal_top(D, R)) - Tc
     gap = 0.0003
-    acc.add(f"{name}.bottom", pc.material, None,
-            transformed(_cymbal_mesh(D, detail, hole=0.0065, mirror_about=y_edge, gap=gap), T))
+    acc.add(f"{name}.bottom", mat, None,
+            transformed(_cymbal_mesh(D, detail, hole=0.0065, mirror_about=y_edge, gap=gap,
+                                     sections=_sections(mat)), T),
+            uv=_uv(mat, "polar", T, R))
     # lowest point of the bottom cymbal (its bell, pointing down)
     y_seat = 2.0 * y_edge - float(cymbal_top(D, 0.0065)) - gap
     if not pc.stand:
@@ -703,12 +730,14 @@ def _mesh_file(acc: PartCollector, kit: Kit, name: str, pc: Piece) -> None:
         mesh = trimesh.load(path, force="mesh")
     except Exception as e:  # noqa: BLE001 - any loader failure is the user's file
         raise SceneError(f"cannot read the mesh: {e}", path=path, field=f"pieces.{name}.mesh") from None
-    if pc.kind == "cymbal":
-        acc.add(f"{name}.mesh", pc.material, f"part:cymbal.{name}", mesh)
-    elif pc.kind == "hihat":
-        acc.add(f"{name}.mesh", pc.material, "part:hihat.top", mesh)
+    R = 0.5 * pc.diameter
+    if pc.kind in ("cymbal", "hihat"):
+        mat = cymbal_material(pc)
+        attach = f"part:cymbal.{name}" if pc.kind == "cymbal" else "part:hihat.top"
+        acc.add(f"{name}.mesh", mat, attach, mesh, uv=_uv(mat, "polar", np.eye(4), R))
     else:
-        acc.add(f"{name}.mesh", pc.material, None, transformed(mesh, kit.piece_world(name)))
+        mat, T = shell_material(pc), kit.piece_world(name)
+        acc.add(f"{name}.mesh", mat, None, transformed(mesh, T), uv=_shell_uv(mat, T, pc.diameter))
 
 
 # ================================================================================================

@@ -33,7 +33,23 @@ def _satin(r: float, g: float, b: float, alpha: float) -> dict:
 _BRONZE_ETA = [0.24, 0.58, 1.22]
 _BRONZE_K = [3.55, 2.55, 2.05]
 
-MATERIALS: dict[str, dict] = {
+class _Library(dict):
+    """The named materials below, and the generated ones (``finish.*``, ``cymbal.*``, ``head.logo.*``: a
+    kit's finishes, see finishes.py), whose names say how to build them: ``name in MATERIALS`` and
+    ``MATERIALS[name]`` accept both; iterating lists the named ones."""
+
+    def __contains__(self, name: object) -> bool:
+        from mvrender.scene.finishes import is_generated
+
+        return dict.__contains__(self, name) or (isinstance(name, str) and is_generated(name))
+
+    def __missing__(self, name: str) -> dict:
+        from mvrender.scene.finishes import generated_bsdf
+
+        return generated_bsdf(name)
+
+
+MATERIALS: dict[str, dict] = _Library({
     # drum finishes
     "lacquer.red": _lacquer(0.42, 0.025, 0.03),
     "lacquer.black": _lacquer(0.012, 0.012, 0.014),
@@ -71,7 +87,10 @@ MATERIALS: dict[str, dict] = {
     "floor.wood": _satin(0.30, 0.17, 0.08, alpha=0.15),
     "rug": _diffuse(0.20, 0.05, 0.05),
     "backdrop": _diffuse(0.08, 0.08, 0.08),
-}
+    "floor.stage": _satin(0.018, 0.018, 0.02, alpha=0.22),   # black-painted stage boards
+    "curtain": _diffuse(0.05, 0.012, 0.015),                 # deep red stage velvet
+    "rug.dark": _diffuse(0.05, 0.05, 0.055),
+})
 
 
 def material(name: str) -> dict:

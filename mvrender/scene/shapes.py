@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import trimesh
@@ -16,12 +17,63 @@ from mvrender.errors import SceneError
 from mvrender.scene.materials import MATERIALS
 
 
+@dataclass(frozen=True, eq=False)
+class UVMap:
+    """Texture coordinates of a mesh computed from its vertex positions in the map's own frame
+    (``frame`` (4, 4): map frame → the mesh's frame, e.g. a kit piece's frame):
+
+    * ``polar``     u = r / size, v = θ / 2π about local +Y (a cymbal: u runs across the lathe grooves)
+    * ``cylinder``  u = turns · θ / 2π, v = -y / size around local +Y (a drum shell)
+    * ``planar``    u = 0.5 - x / (2 size), v = 0.5 + z / (2 size) (a drum head seen from local -Y)
+
+    with θ = atan2(z, x). The angle wraps: faces that straddle θ = 0 get their own copies of the
+    low-side vertices, one period on, so a texture repeats across the seam.
+    """
+
+    kind: Literal["polar", "cylinder", "planar"]
+    frame: np.ndarray
+    size: float
+    turns: int = 1
+
+    def __call__(self, positions: np.ndarray) -> np.ndarray:
+        """(V, 2) float32 texture coordinates of (V, 3) positions in the mesh's frame."""
+        m = np.asarray(self.frame, dtype=np.float64)
+        q = (np.asarray(positions, dtype=np.float64) - m[:3, 3]) @ m[:3, :3]
+        theta = np.mod(np.arctan2(q[:, 2], q[:, 0]), 2.0 * np.pi) / (2.0 * np.pi)
+        if self.kind == "polar":
+            uv = np.stack([np.hypot(q[:, 0], q[:, 2]) / self.size, theta], axis=1)
+        elif self.kind == "cylinder":
+            uv = np.stack([theta * self.turns, -q[:, 1] / self.size], axis=1)
+        else:
+            uv = np.stack([0.5 - 0.5 * q[:, 0] / self.size, 0.5 + 0.5 * q[:, 2] / self.size], axis=1)
+        return uv.astype(np.float32)
+
+    def apply(self, pos: np.ndarray, nrm: np.ndarray, faces: np.ndarray):
+        """Renderer arrays with texture coordinates: (pos, nrm, faces, uv), seam vertices split."""
+        uv = self(pos)
+        if self.kind == "planar":
+            return pos, nrm, faces, uv
+        k, period = (1, 1.0) if self.kind == "polar" else (0, float(self.turns))
+        w = uv[faces, k]
+        low = ((w.max(axis=1) - w.min(axis=1)) > 0.5 * period)[:, None] & (w < 0.5 * period)
+        if not low.any():
+            return pos, nrm, faces, uv
+        src, inverse = np.unique(faces[low], return_inverse=True)
+        faces = faces.copy()
+        faces[low] = (len(pos) + inverse).astype(faces.dtype)
+        extra = uv[src].copy()
+        extra[:, k] += period
+        return (np.concatenate([pos, pos[src]]), np.concatenate([nrm, nrm[src]]), faces,
+                np.concatenate([uv, extra]))
+
+
 @dataclass(frozen=True)
 class MeshPart:
     name: str               # unique, e.g. "snare.shell", "body.forearm.L"
     mesh: trimesh.Trimesh   # vertices in the frame given by ``attach`` (world when attach is None)
     material: str           # key of materials.MATERIALS
     attach: str | None      # None | "part:<name>" | "joint:<joint name>"
+    uv: UVMap | None = None  # texture coordinates (textured or anisotropic materials), else none
 
 
 def triangle_count(parts: list[MeshPart]) -> int:
@@ -202,17 +254,22 @@ class PartCollector:
 
     def __init__(self) -> None:
         self._d: dict[str, tuple[str, str | None, list[trimesh.Trimesh]]] = {}
+        self._uv: dict[str, UVMap] = {}
 
-    def add(self, name: str, material: str, attach: str | None, *meshes: trimesh.Trimesh) -> None:
+    def add(self, name: str, material: str, attach: str | None, *meshes: trimesh.Trimesh,
+            uv: UVMap | None = None) -> None:
+        """Meshes of part ``name``; ``uv``: its texture coordinates (one map for all its meshes)."""
         if material not in MATERIALS:
             raise SceneError(f"unknown material {material!r} for {name}")
         if name in self._d:
             mat, att, lst = self._d[name]
-            if (mat, att) != (material, attach):
-                raise ValueError(f"part {name!r} added with two materials/attachments")
+            if (mat, att) != (material, attach) or uv is not self._uv.get(name):
+                raise ValueError(f"part {name!r} added with two materials/attachments/uv maps")
             lst.extend(meshes)
         else:
             self._d[name] = (material, attach, list(meshes))
+            if uv is not None:
+                self._uv[name] = uv
 
     def parts(self) -> list[MeshPart]:
         out = []
@@ -225,7 +282,7 @@ class PartCollector:
             if np.any(area < 1e-14):
                 mesh.update_faces(area >= 1e-14)
                 mesh.remove_unreferenced_vertices()
-            out.append(MeshPart(name, mesh, mat, att))
+            out.append(MeshPart(name, mesh, mat, att, self._uv.get(name)))
         return out
 
 
@@ -243,6 +300,14 @@ def clip_floor(mesh: trimesh.Trimesh, y0: float = 0.0) -> trimesh.Trimesh:
 # ================================================================================================
 # export helper
 # ================================================================================================
+def render_arrays(part: MeshPart):
+    """(positions, normals, faces, texture coordinates (V, 2) or None) of a part for the renderer."""
+    pos, nrm, faces = mesh_arrays(part.mesh)
+    if part.uv is None:
+        return pos, nrm, faces, None
+    return part.uv.apply(pos, nrm, faces)
+
+
 def mesh_arrays(mesh: trimesh.Trimesh, crease_deg: float = 35.0):
     """(positions (V, 3) float32, normals (V, 3) float32, faces (F, 3) uint32) for a renderer.
 

@@ -1,4 +1,5 @@
-"""The stage (``scenes/<name>.toml``): floor, rug, backdrop, fixed studio lights, dim environment."""
+"""The stage (``scenes/<name>.toml``): floor, rug, backdrop (flat, or a pleated curtain), fixed area lights
+and spot lights, a dim environment. ``--set stage=<name>`` picks one."""
 
 from __future__ import annotations
 
@@ -31,6 +32,8 @@ class Backdrop(Frozen):
     width: float = pydantic.Field(14.0, gt=1.0)
     height: float = pydantic.Field(6.0, gt=1.0)
     material: str = "backdrop"
+    folds: int = pydantic.Field(0, ge=0, le=200, description="pleats across the width (a curtain); 0: flat")
+    fold_depth: float = pydantic.Field(0.08, gt=0.0, le=0.5, description="metres, front to back of a pleat")
 
 
 class AreaLight(Frozen):
@@ -42,6 +45,17 @@ class AreaLight(Frozen):
     colour: Vec3 = (1.0, 1.0, 1.0)
 
 
+class SpotLight(Frozen):
+    """A spot: a cone of light from ``position`` at ``target`` (a pool on the kit, a wash on a wall)."""
+
+    name: str
+    position: Vec3
+    target: Vec3 = (0.0, 0.9, -0.2)
+    intensity: float = pydantic.Field(30.0, ge=0.0, description="W/sr on the axis")
+    colour: Vec3 = (1.0, 1.0, 1.0)
+    cone: float = pydantic.Field(20.0, gt=1.0, lt=90.0, description="degrees from the axis to the cutoff")
+
+
 class Stage(Frozen):
     name: str
     description: str = ""
@@ -50,6 +64,7 @@ class Stage(Frozen):
     backdrop: Backdrop | None = Backdrop()
     environment: float = pydantic.Field(0.05, ge=0.0, description="constant sky radiance")
     lights: tuple[AreaLight, ...] = ()
+    spots: tuple[SpotLight, ...] = ()
 
     def emitters(self) -> dict:
         import mitsuba as mi
@@ -65,6 +80,13 @@ class Stage(Frozen):
                 "type": "rectangle", "to_world": to_world,
                 "emitter": {"type": "area", "radiance": {
                     "type": "rgb", "value": [light.radiance * c for c in light.colour]}},
+            }
+        for spot in self.spots:
+            out[f"spot_{spot.name}"] = {
+                "type": "spot", "cutoff_angle": spot.cone, "beam_width": 0.7 * spot.cone,
+                "to_world": mi.ScalarTransform4f().look_at(origin=list(spot.position),
+                                                           target=list(spot.target), up=[0.0, 1.0, 0.0]),
+                "intensity": {"type": "rgb", "value": [spot.intensity * c for c in spot.colour]},
             }
         return out
 
@@ -100,12 +122,24 @@ def stage_meshes(stage: Stage):
         rug = trimesh.creation.box(extents=(rx, 0.008, rz))
         rug.apply_translation((stage.rug.centre[0], 0.004, stage.rug.centre[1]))
         parts.append(MeshPart("stage.rug", rug, stage.rug.material, None))
-    b = stage.backdrop
-    if b is not None:
+    if stage.backdrop is not None:
+        parts.append(MeshPart("stage.backdrop", _backdrop(stage.backdrop), stage.backdrop.material, None))
+    return parts
+
+
+def _backdrop(b: Backdrop) -> trimesh.Trimesh:
+    """A flat wall, or a curtain hanging from the floor up in ``folds`` smooth pleats."""
+    if b.folds == 0:
         wall = trimesh.creation.box(extents=(b.width, b.height, 0.05))
         wall.apply_translation((0.0, b.height / 2, b.distance))
-        parts.append(MeshPart("stage.backdrop", wall, b.material, None))
-    return parts
+        return wall
+    n = 12 * b.folds + 1
+    x = np.linspace(-b.width / 2, b.width / 2, n)
+    z = b.distance + 0.5 * b.fold_depth * (1.0 - np.cos(2 * np.pi * b.folds * (x + b.width / 2) / b.width))
+    verts = np.concatenate([np.stack([x, np.zeros(n), z], 1), np.stack([x, np.full(n, b.height), z], 1)])
+    i = np.arange(n - 1)
+    faces = np.concatenate([np.stack([i, i + n, i + 1], 1), np.stack([i + 1, i + n, i + n + 1], 1)])
+    return trimesh.Trimesh(verts, faces, process=False)   # one sheet, facing the kit (-Z)
 
 
 def look_at_matrix(origin, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:

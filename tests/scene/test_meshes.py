@@ -405,7 +405,7 @@ def test_tiny_render(kit, skeleton):
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("llvm_ad_rgb")
     t0 = time.time()
-    bsdfs = {k: mi.load_dict(v) for k, v in MATERIALS.items()}
+    bsdfs: dict = {}   # the named materials and the kit's generated finishes
     jw = forward_kinematics(skeleton.parents, skeleton.offsets, np.zeros((1, len(skeleton.joints), 3)))[0]
     frames = {f"part:{k}": v for k, v in kit.rest_parts().items()}
     frames |= {f"joint:{n}": jw[i] for i, n in enumerate(skeleton.names)}
@@ -431,6 +431,8 @@ def test_tiny_render(kit, skeleton):
         pos = pos @ m[:3, :3].T.astype(np.float32) + m[:3, 3].astype(np.float32)
         nrm = nrm @ m[:3, :3].T.astype(np.float32)
         props = mi.Properties()
+        if p.material not in bsdfs:
+            bsdfs[p.material] = mi.load_dict(MATERIALS[p.material])
         props["bsdf"] = bsdfs[p.material]
         mesh = mi.Mesh(p.name, len(pos), len(faces), props=props, has_vertex_normals=True)
         params = mi.traverse(mesh)
