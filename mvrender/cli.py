@@ -30,7 +30,9 @@ def _common_midi(p: argparse.ArgumentParser) -> None:
                    help="drummer profile in poses/ or a .toml (default default)")
     p.add_argument("--hands", default=None, choices=("simple", "pairwise", "optimal"),
                    help="limb assignment algorithm (default: the profile's, optimal)")
-    p.add_argument("--drum-channel", type=int, default=None, metavar="N", help="1-based channel (default 10)")
+    p.add_argument("--drum-channel", default=None, metavar="N[,N…]",
+                   help="1-based channel, or several merged into one part: 10,11 (default 10 and GS/XG drum "
+                        "parts)")
     p.add_argument("--track", default=None, help="track name or 0-based index")
     p.add_argument("--sequence", type=int, default=None, help="SMF type 2: which sequence")
 

@@ -57,7 +57,7 @@ class Request:
     kit: str | Path = "rock"
     profile: str | Path = "default"
     hands: str | None = None                   # None: the profile's
-    drum_channel: int | None = None
+    drum_channel: int | str | tuple[int, ...] | None = None   # several merged: (10, 11) or "10,11"
     track: str | int | None = None
     sequence: int | None = None
     config: str | Path = "preview"
@@ -418,7 +418,8 @@ def check_report(song: Song) -> dict:
         "tempo_changes": len(midi.tempo_changes),
         "first_bpm": round(midi.tempo_changes[0][1], 2) if midi.tempo_changes else None,
         "time_signatures": [f"{n}/{d}@{t:.2f}s" for t, n, d in midi.time_signatures],
-        "drum_channel": midi.drum_channel, "track": midi.track, "note_map": midi.note_map_name,
+        "drum_channel": midi.drum_channel if len(midi.drum_channels) == 1 else list(midi.drum_channels),
+        "track": midi.track, "note_map": midi.note_map_name,
         "events_read": len(midi.events), "events_played": len(perf.events),
         "per_type": dict(sorted(per_type.items())), "per_limb": dict(sorted(per_limb.items())),
         "dropped": [{"index": i, "reason": r} for i, r in asg.dropped],

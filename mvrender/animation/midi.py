@@ -9,10 +9,15 @@ Ticks become seconds once, here, through the merged tempo map (or directly for S
 nothing downstream sees ticks. Channels are reported 1-based, times in seconds, velocities in 0..1.
 
 Leniency: a track chunk whose declared length runs past the end of the file is read up to the cut
-(a RuntimeWarning says so and a half-written last event is dropped). Everything else that is
-malformed (no MThd, a cut header, an illegal status byte, a data byte with no running status, a bad
-SMPTE frame rate) raises MidiError with one line naming the file. Running status survives meta and
-sysex events, as in mido and most players.
+(a RuntimeWarning says so and a half-written last event is dropped); a header format other than 0, 1
+and 2 is read as format 1 (a warning); system common and real-time messages (which belong on a cable,
+not in a file) are skipped, real-time bytes also among a message's data bytes (one warning per track,
+with the first offsets). Everything else that is malformed (no MThd, a cut header, an undefined status
+byte, a data byte with no running status, a bad SMPTE frame rate) raises MidiError with one line naming
+the file. Running status survives meta, sysex and system events, as in most players.
+
+Drum parts: channel 10, the channels a GS drum-part or XG part-mode SysEx makes drum parts, and XG drum
+voices (bank select MSB 127); or the channels asked for, merged into one part.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from bisect import bisect_right
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from numbers import Integral
 from pathlib import Path
 from types import MappingProxyType
 
@@ -42,6 +48,20 @@ GM_DRUM_CHANNEL = 9                              # 0-based (channel 10)
 SCAN_MIN_BYTES = 1024                            # tracks this long are decoded vectorised (_scan_track)
 MAX_DURATION_S = 24 * 3600.0                     # longer means corrupt delta times
 _TYPE_RE = re.compile(r"[A-Z][A-Z0-9_]*")
+# System messages that belong on a MIDI cable, not in a file, and that players skip: status -> number of
+# data bytes. System common F1 F2 F3 F6, and every system real-time byte F8..FE (which may also come
+# between the data bytes of a channel message). F4 and F5 are undefined: their length is unknown.
+SYSTEM_SKIPPED = {0xF1: 1, 0xF2: 2, 0xF3: 1, 0xF6: 0, **dict.fromkeys(range(0xF8, 0xFF), 0)}
+SYSTEM_NAMES = {0xF1: "MTC quarter frame", 0xF2: "song position", 0xF3: "song select", 0xF6: "tune request",
+                0xF8: "timing clock", 0xF9: "undefined", 0xFA: "start", 0xFB: "continue", 0xFC: "stop",
+                0xFD: "undefined", 0xFE: "active sensing"}
+REAL_TIME = 0xF8                                 # F8..FE: system real-time (FF in a file is a meta event)
+# status and data bytes of an event by the byte after its delta time (0: meta, sysex or illegal): running
+# status (two data bytes), channel messages (C0-DF: one data byte), the system messages skipped
+_EVENT_BYTES = np.array([2] * 0x80 + [3] * 0x40 + [2] * 0x20 + [3] * 0x10
+                        + [1 + SYSTEM_SKIPPED[b] if b in SYSTEM_SKIPPED else 0 for b in range(0xF0, 0x100)],
+                        dtype=np.uint8)
+_SKIPPED = np.isin(np.arange(256), list(SYSTEM_SKIPPED))
 
 
 @dataclass(frozen=True)
@@ -111,7 +131,8 @@ class MidiRead:
     hihat_pedal: np.ndarray                               # (K, 2) float64: time_s, openness 0..1 (CC4)
     unmapped: dict[int, int]                              # note -> count of note-ons not in the map
     doubles_removed: int
-    drum_channel: int                                     # 1-based
+    drum_channel: int                                     # 1-based: the one most notes came from
+    drum_channels: tuple[int, ...]                        # 1-based: those asked for, or the notes came from
     track: str                                            # which track(s) the events came from
     note_map_name: str                                    # "gm" or "td11"
     warnings: tuple[str, ...]
@@ -127,9 +148,11 @@ class _Track:
     end_tick: int = 0
     notes: np.ndarray = field(default_factory=lambda: _rows([], 6))  # (N, 6) key, channel0, note, velocity>0
     cc4: np.ndarray = field(default_factory=lambda: _rows([], 5))    # (N, 5) key, channel0, value
+    bank: np.ndarray = field(default_factory=lambda: _rows([], 5))   # (N, 5) key, channel0, bank select MSB
     tempos: list = field(default_factory=list)    # (key, microseconds per quarter)
     meters: list = field(default_factory=list)    # (key, numerator, denominator)
-    drum_parts: list = field(default_factory=list)  # (key, channel0 or None for reset, is_drum)
+    drum_parts: list = field(default_factory=list)  # (key, channel0, is_drum): GS / XG part mode SysEx
+    resets: list = field(default_factory=list)      # (key, "gs" | "gm" | "xg"): GS reset, GM / XG System On
 
 
 class _Log(list):
@@ -141,21 +164,21 @@ class _Log(list):
 
 
 def read_midi(path, note_map: Mapping[int, str], *, td11_overrides: Mapping[int, str] | None = None,
-              drum_channel: int | None = None, track: str | int | None = None,
+              drum_channel: int | str | tuple[int, ...] | None = None, track: str | int | None = None,
               sequence: int | None = None) -> MidiRead:
     """Read the drum part of ``path``.
 
     note_map       : note -> event type (a NoteMap also supplies the TD-11 overrides)
     td11_overrides : used instead of the GM entries when the part plays note 22 or 26
                      (None: ``note_map.td11`` if present; {} disables the detection)
-    drum_channel   : 1-based channel to read as drums, ignoring channel 10 and GS drum-part SysEx
+    drum_channel   : 1-based channel(s) to read as drums, merged into one part (an int, several, or a text
+                     like "10,11"), ignoring channel 10 and the GS / XG drum parts
     track          : read notes only from this track (0-based index or case-insensitive name)
     sequence       : SMF type 2 only: 0-based sequence (default: the first that has drum notes)
     """
     path, log = str(path), _Log()
     try:
-        if drum_channel is not None and not (isinstance(drum_channel, int) and 1 <= drum_channel <= 16):
-            raise MidiError(f"must be in 1..16, got {drum_channel!r}", path=path, field="drum_channel")
+        drum_channel = drum_channels(drum_channel, path)
         if td11_overrides is None:
             td11_overrides = getattr(note_map, "td11", None) or {}
         fmt, division, tracks = _parse_file(path, log)
@@ -186,6 +209,27 @@ def read_midi(path, note_map: Mapping[int, str], *, td11_overrides: Mapping[int,
             warnings.warn(f"{path}: {text}", RuntimeWarning, stacklevel=2)
 
 
+def drum_channels(value, path: str | None = None) -> tuple[int, ...] | None:
+    """The 1-based drum channels asked for: None (channel 10 and the GS / XG drum parts), a channel, several,
+    or a text of them separated by commas ("10,11") → sorted, each once; MidiError for anything else."""
+    if value is None:
+        return None
+    if isinstance(value, str):
+        channels = [int(c) if re.fullmatch(r"\s*[0-9]{1,2}\s*", c) else None for c in value.split(",")]
+    elif isinstance(value, Integral):
+        channels = [value]
+    else:
+        try:
+            channels = list(value)
+        except TypeError:
+            channels = [None]
+    if not channels or not all(isinstance(c, Integral) and not isinstance(c, bool) and 1 <= c <= 16
+                               for c in channels):
+        raise MidiError(f"must be in 1..16, got {value!r} (several: separated by commas, e.g. 10,11)",
+                        path=path, field="drum_channel")
+    return tuple(sorted({int(c) for c in channels}))
+
+
 # ---------------------------------------------------------------- chunks and events
 
 def _parse_file(path: str, log) -> tuple[int, int, list[_Track]]:
@@ -204,9 +248,12 @@ def _parse_file(path: str, log) -> tuple[int, int, list[_Track]]:
                         path=path)
     hlen = int.from_bytes(data[4:8], "big")
     fmt, ntracks, division = struct.unpack(">HHH", data[8:14])
-    if hlen < 6 or fmt > 2:
-        raise MidiError(f"bad MThd header (length {hlen}, format {fmt}); allowed length >= 6, "
-                        "format 0, 1 or 2", path=path)
+    if hlen < 6:
+        raise MidiError(f"bad MThd header length {hlen} at byte 4 (allowed >= 6)", path=path)
+    if fmt > 2:
+        log(f"unknown SMF format {fmt} in the MThd header (byte 8; known: 0, 1, 2): read as format 1 "
+            "(tracks played together)")
+        fmt = 1
     if division & 0x8000:
         fps, tpf = (division >> 8) - 256, division & 0xFF
         if fps not in SMPTE_FPS or tpf == 0:
@@ -247,13 +294,14 @@ def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: s
 
     Long tracks are first tried with :func:`_scan_track` (vectorised); whatever it does not take (anything
     unusual, every error included) is decoded here event by event, which is the reference behaviour.
+    System common and real-time messages (SYSTEM_SKIPPED) are skipped, running status kept across them.
     """
     if end - pos >= SCAN_MIN_BYTES:
         tr = _scan_track(data, pos, end, index, log)
         if tr is not None:
             return tr
     tr, tick, status, n = _Track(index), 0, None, 0
-    notes, cc4 = [], []
+    notes, cc4, bank, skipped = [], [], [], []
     body, base = data[pos:end], pos      # indexing past the chunk raises IndexError
     size, at = len(body), 0
     while at < size:
@@ -277,27 +325,16 @@ def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: s
                     d0, d1, at = body[at], 0, at + 1
                 else:
                     d0, d1, at = body[at], body[at + 1], at + 2
-                if d0 >= 0x80 or d1 >= 0x80:
-                    raise MidiError(f"status byte inside a channel message at byte {base + start} "
-                                    f"(track {index})", path=path)
+                if d0 >= 0x80 or d1 >= 0x80:   # real-time bytes among the data bytes are skipped
+                    count = 1 if kind == 0xC0 or kind == 0xD0 else 2
+                    d0, d1, at = _past_real_time(body, at - count, count, skipped, base, start, index, path)
                 # decoded by hand: mido's Message objects cost 8 µs each here
                 if kind == 0x90 and d1 > 0:
                     notes.append((tick, index, n, status & 0x0F, d0, d1))
-                elif kind == 0xB0 and d0 == 4:
-                    cc4.append((tick, index, n, status & 0x0F, d1))
+                elif kind == 0xB0 and (d0 == 4 or d0 == 0):     # hi-hat pedal, bank select MSB
+                    (cc4 if d0 else bank).append((tick, index, n, status & 0x0F, d1))
             elif byte == 0xFF or byte == 0xF0 or byte == 0xF7:
-                if byte == 0xFF:
-                    kind, at = body[at + 1], at + 2
-                else:
-                    at += 1
-                length = body[at]
-                if length < 0x80:
-                    at += 1
-                else:
-                    length, at = _varlen(body, at, base, index, path)
-                if at + length > size:
-                    raise IndexError
-                payload, at = body[at:at + length], at + length
+                kind, payload, at = _special_payload(body, at, byte, base, index, path)
                 if byte != 0xFF:
                     _sysex(tr, (tick, index, n), byte, payload)
                 elif kind == 0x2F:
@@ -305,27 +342,92 @@ def _parse_track(data: bytes, pos: int, end: int, index: int, cut: bool, path: s
                 elif kind in (0x03, 0x51, 0x58):
                     _meta(tr, (tick, index, n), kind, payload, base + start, log)
             else:
-                raise MidiError(f"illegal status byte 0x{byte:02X} at byte {base + at} (track {index}); "
-                                "a MIDI file allows only channel messages, F0/F7 sysex and FF meta events",
-                                path=path)
+                at = _system_message(body, at, byte, skipped, base, index, path)
         except IndexError:
             if not cut:
                 raise MidiError(f"event at byte {base + start} runs past the end of track {index}'s chunk "
                                 f"(bad track length)", path=path) from None
             log(f"track {index}: dropped the event cut off at byte {base + start}")
             break
-    tr.end_tick, tr.notes, tr.cc4 = tick, _rows(notes, 6), _rows(cc4, 5)
+    _note_skipped(log, index, skipped)
+    tr.end_tick, tr.notes, tr.cc4, tr.bank = tick, _rows(notes, 6), _rows(cc4, 5), _rows(bank, 5)
     return tr
+
+
+def _special_payload(body: bytes, at: int, byte: int, base: int, index: int, path: str):
+    """The meta (FF) or sysex (F0, F7) event whose status is at body[at] → (meta type or None, payload,
+    offset after it); IndexError where it runs past the body."""
+    kind = None
+    if byte == 0xFF:
+        kind, at = body[at + 1], at + 2
+    else:
+        at += 1
+    length = body[at]
+    if length < 0x80:
+        at += 1
+    else:
+        length, at = _varlen(body, at, base, index, path)
+    if at + length > len(body):
+        raise IndexError
+    return kind, body[at:at + length], at + length
+
+
+def _system_message(body: bytes, at: int, byte: int, skipped: list, base: int, index: int, path: str) -> int:
+    """Skip the system common or real-time message whose status is at body[at] (noted in ``skipped`` as
+    (status, file offset)) → the offset after it. MidiError for an undefined status (F4, F5)."""
+    count = SYSTEM_SKIPPED.get(byte)
+    if count is None:
+        raise MidiError(f"illegal status byte 0x{byte:02X} at byte {base + at} (track {index}): an "
+                        "undefined system message, of unknown length", path=path)
+    if at + 1 + count > len(body):
+        raise IndexError
+    if any(b >= 0x80 for b in body[at + 1:at + 1 + count]):
+        raise MidiError(f"status byte inside a system message at byte {base + at} (track {index})", path=path)
+    skipped.append((byte, base + at))
+    return at + 1 + count
+
+
+def _past_real_time(body: bytes, at: int, count: int, skipped: list, base: int, start: int, index: int,
+                    path: str) -> tuple[int, int, int]:
+    """The ``count`` data bytes of the channel message whose data begin at body[at], past the system
+    real-time bytes among them (noted in ``skipped``) → (d0, d1 or 0, offset after the message).
+    MidiError for any other status byte there."""
+    data = []
+    while len(data) < count:
+        byte = body[at]
+        if byte < 0x80:
+            data.append(byte)
+        elif REAL_TIME <= byte < 0xFF:
+            skipped.append((byte, base + at))
+        else:
+            raise MidiError(f"status byte inside a channel message at byte {base + start} (track {index})",
+                            path=path)
+        at += 1
+    return data[0], data[1] if count == 2 else 0, at
+
+
+def _note_skipped(log, index: int, skipped: list[tuple[int, int]]) -> None:
+    """One warning for the system messages skipped in track ``index``: (status, file offset) each."""
+    if not skipped:
+        return
+    real = all(b >= REAL_TIME for b, _ in skipped)
+    what = "system real-time" if real else "system common" if all(
+        b < REAL_TIME for b, _ in skipped) else "system real-time and common"
+    listed = ", ".join(f"0x{b:02X} ({SYSTEM_NAMES[b]}) at byte {at}" for b, at in skipped[:3])
+    more = f" and {len(skipped) - 3} more" if len(skipped) > 3 else ""
+    log(f"track {index}: skipped {len(skipped)} {what} message{'s' if len(skipped) > 1 else ''}, which "
+        f"belong on a MIDI cable, not in a file (running status kept): {listed}{more}")
 
 
 def _scan_track(data: bytes, pos: int, end: int, index: int, log) -> _Track | None:
     """Decode one MTrk body data[pos:end] as :func:`_parse_track` does, vectorised; None if the track has
     anything this does not handle: an error or a cut-off event anywhere, running status after a
-    program change or channel pressure (one data byte), or a number longer than 4 bytes.
+    program change or channel pressure (one data byte), a real-time byte among a message's data bytes,
+    or a number longer than 4 bytes.
 
     The one sequential part is finding where each event starts (:func:`_event_starts`); the channel
     messages are then decoded all at once (:func:`_channel_messages`), the meta and sysex events one
-    by one.
+    by one, and the system messages skipped (:func:`_system_messages`).
     """
     body = data[pos:end]
     starts = _event_starts(body)
@@ -333,19 +435,24 @@ def _scan_track(data: bytes, pos: int, end: int, index: int, log) -> _Track | No
         return None
     u, dlen, first, ev_at, special = starts
     decoded = _channel_messages(u, dlen, first, ev_at)
-    if decoded is None:
+    skipped = _system_messages(u, dlen, first, ev_at)
+    if decoded is None or skipped is None:
         return None
     tick, status, d0, d1, channel = decoded
     n = len(ev_at)
     kind = status & 0xF0
     number = np.arange(1, n + 1)
+
+    def table(rows: np.ndarray, *columns: np.ndarray) -> np.ndarray:
+        """(N, 4 + len(columns)) int64: key (tick, track, position), channel0 and the columns, of ``rows``."""
+        return np.stack([tick[rows], np.full(len(rows), index), number[rows], status[rows] & 0x0F,
+                         *(c[rows] for c in columns)], axis=1, dtype=np.int64)
+
     is_note = np.flatnonzero(channel & (kind == 0x90) & (d1 > 0))
     is_cc4 = np.flatnonzero(channel & (kind == 0xB0) & (d0 == 4))
-    tr = _Track(index, end_tick=int(tick[-1]) if n else 0,
-                notes=np.stack([tick[is_note], np.full(len(is_note), index), number[is_note],
-                                status[is_note] & 0x0F, d0[is_note], d1[is_note]], axis=1, dtype=np.int64),
-                cc4=np.stack([tick[is_cc4], np.full(len(is_cc4), index), number[is_cc4],
-                              status[is_cc4] & 0x0F, d1[is_cc4]], axis=1, dtype=np.int64))
+    is_bank = np.flatnonzero(channel & (kind == 0xB0) & (d0 == 0))
+    tr = _Track(index, end_tick=int(tick[-1]) if n else 0, notes=table(is_note, d0, d1),
+                cc4=table(is_cc4, d1), bank=table(is_bank, d1))
     if special:
         where = np.searchsorted(ev_at, [ev[0] for ev in special]).tolist()
         for k, (start, status_byte, meta_type, payload) in zip(where, special):
@@ -354,7 +461,24 @@ def _scan_track(data: bytes, pos: int, end: int, index: int, log) -> _Track | No
                 _sysex(tr, key, status_byte, payload)
             elif meta_type in (0x03, 0x51, 0x58):
                 _meta(tr, key, meta_type, payload, pos + start, log)
+    _note_skipped(log, index, [(b, pos + at) for b, at in skipped])
     return tr
+
+
+def _system_messages(u: np.ndarray, dlen: np.ndarray, first: np.ndarray, ev_at: np.ndarray):
+    """The system common and real-time messages among the events at ``ev_at`` (see :func:`_event_starts`),
+    which the track skips: [(status, offset in the body)], or None if one has a status byte among its
+    data bytes."""
+    byte = first[ev_at]
+    at = np.flatnonzero(_SKIPPED[byte])
+    if not len(at):
+        return []
+    status_at = ev_at[at] + dlen[ev_at[at]]
+    count = _EVENT_BYTES[byte[at]] - 1                     # data bytes (system common only)
+    for k in (1, 2):
+        if (u[status_at[count >= k] + k] >= 0x80).any():
+            return None
+    return list(zip(byte[at].tolist(), status_at.tolist()))
 
 
 def _event_starts(body: bytes):
@@ -380,9 +504,9 @@ def _event_starts(body: bytes):
     first = u[1:size + 1].copy()                           # the byte after the delta time
     longer = np.flatnonzero(h0)
     first[longer] = u[longer + dlen[longer]]
-    two = (first < 0x80) | ((first >= 0xC0) & (first < 0xE0))   # running status, or one data byte
-    length = dlen + np.uint8(3) - two.view(np.uint8)      # delta, status and data bytes
-    length[first >= 0xF0] = 0                              # meta, sysex or illegal: looked at one by one
+    per = _EVENT_BYTES[first]                              # status and data bytes (running status: data)
+    length = dlen + per                                    # delta, status and data bytes
+    length[per == 0] = 0                                   # meta, sysex or illegal: looked at one by one
     if h2.any():
         length[h2 & hi[3:size + 3]] = 0                    # a delta time longer than 4 bytes
     hop = length.tobytes() + bytes(8)                      # zeros past the end stop the hops
@@ -500,16 +624,24 @@ def _meta(tr: _Track, key, kind: int, body: bytes, at: int, log):
 
 
 def _sysex(tr: _Track, key, byte: int, body: bytes):
-    """Roland GS drum-part SysEx (41 dev 42 12 40 1x 15 pp), GS reset and GM System On."""
+    """Drum parts and resets: Roland GS drum-part SysEx (41 dev 42 12 40 1x 15 mm), Yamaha XG part mode
+    (43 1n 4C 08 pp 07 mm), GS reset, XG System On and GM (GM2) System On."""
     b = body[:-1] if body.endswith(b"\xF7") else body
-    if byte == 0xF0 and len(b) >= 8 and b[0] == 0x41 and b[2:5] == b"\x42\x12\x40":
+    if byte != 0xF0:
+        return
+    if len(b) >= 8 and b[0] == 0x41 and b[2:5] == b"\x42\x12\x40":
         if b[5] & 0xF0 == 0x10 and b[6] == 0x15:
             x = b[5] & 0x0F                     # part 10, 1..9, 11..16 -> channel
             tr.drum_parts.append((key, 9 if x == 0 else (x - 1 if x <= 9 else x), b[7] != 0))
         elif b[5:8] == b"\x00\x7F\x00":
-            tr.drum_parts.append((key, None, False))
-    elif byte == 0xF0 and b[:1] == b"\x7E" and b[2:4] == b"\x09\x01":
-        tr.drum_parts.append((key, None, False))
+            tr.resets.append((key, "gs"))
+    elif len(b) >= 7 and b[0] == 0x43 and b[1] & 0xF0 == 0x10 and b[2] == 0x4C:
+        if b[3] == 0x08 and b[4] < 16 and b[5] == 0x07:
+            tr.drum_parts.append((key, b[4], b[6] != 0))       # part pp listens to channel pp + 1
+        elif b[3:7] == b"\x00\x00\x7E\x00":
+            tr.resets.append((key, "xg"))
+    elif b[:1] == b"\x7E" and b[2:3] == b"\x09" and b[3:4] in (b"\x01", b"\x03"):
+        tr.resets.append((key, "gm"))
 
 
 def _select_tracks(tracks: list[_Track], track, path: str) -> list[_Track]:
@@ -576,42 +708,79 @@ def _beat_grid(tmap: _TempoMap, meters: list[tuple[float, int, int]], end_q: flo
 # ---------------------------------------------------------------- the drum part
 
 def _merged(tracks: list[_Track], attr: str):
-    """The tracks' ``attr`` events together, in key order: a list, or for notes / cc4 a table."""
+    """The tracks' ``attr`` events together, in key order: a list, or for notes / cc4 / bank a table."""
     if len(tracks) == 1:  # one track's events are in key order already
         return getattr(tracks[0], attr)
-    if attr in ("notes", "cc4"):
+    if attr in ("notes", "cc4", "bank"):
         rows = np.concatenate([getattr(t, attr) for t in tracks])
         return rows[np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))]
     return sorted(e for t in tracks for e in getattr(t, attr))
 
 
-def _drum_part(context: list[_Track], drum_channel: int | None):
+XG_DRUM_BANK = 127      # bank select MSB of the XG drum voices (in GS mode: the MT-32 sound set)
+
+
+def _drum_switches(context: list[_Track]) -> dict[int, tuple[list, list]]:
+    """Where channels become drum parts or stop being one, from the ``context`` tracks' messages in key
+    order: per 0-based channel that ever changes, (keys, is_drum from that key on), starting at
+    ((-1,), its default). Channel 10 is a drum part to begin with. A GS drum-part or XG part-mode SysEx
+    sets a part; an XG drum voice (bank select MSB 127, except in GS mode) makes its channel one until
+    another bank is selected there; a GS reset, XG or GM System On sets every channel back."""
+    merged = sorted([(key, 0, ch, drum) for key, ch, drum in _merged(context, "drum_parts")]
+                    + [(key, 1, None, mode) for key, mode in _merged(context, "resets")]
+                    + [((t, i, n), 2, ch, msb) for t, i, n, ch, msb in _merged(context, "bank").tolist()])
+    drum = [c == GM_DRUM_CHANNEL for c in range(16)]
+    by_bank = [False] * 16                  # made a drum part by an XG bank select
+    gs_mode = False
+    out: dict[int, tuple[list, list]] = {}
+
+    def switch(key, c: int, value: bool) -> None:
+        if drum[c] != value:
+            drum[c] = value
+            keys, states = out.setdefault(c, ([(-1,)], [c == GM_DRUM_CHANNEL]))
+            keys.append(key)
+            states.append(value)
+
+    for key, what, ch, value in merged:
+        if what == 0:
+            by_bank[ch] = False
+            switch(key, ch, value)
+        elif what == 1:
+            gs_mode = value == "gs"
+            for c in range(16):
+                by_bank[c] = False
+                switch(key, c, c == GM_DRUM_CHANNEL)
+        elif value == XG_DRUM_BANK and not gs_mode and not drum[ch]:
+            by_bank[ch] = True
+            switch(key, ch, True)
+        elif value != XG_DRUM_BANK and by_bank[ch]:
+            by_bank[ch] = False
+            switch(key, ch, ch == GM_DRUM_CHANNEL)
+    return out
+
+
+def _drum_part(context: list[_Track], drum_channels: tuple[int, ...] | None):
     """A filter of note or CC rows (key, channel0, ...) to those played on a drum part, in order: on
-    ``drum_channel`` (1-based) if given, else on channel 10 and the channels that GS drum-part SysEx
-    in the ``context`` tracks make drum parts, from their key on (a GS reset or GM System On undoes
-    them)."""
-    switch_keys = {c: [(-1,)] for c in range(16)}         # per channel: from which key on ...
-    switch_drum = {c: [c == GM_DRUM_CHANNEL] for c in range(16)}   # ... it is a drum part
-    for key, ch, drum in _merged(context, "drum_parts"):
-        for c in range(16) if ch is None else [ch]:
-            switch_keys[c].append(key)
-            switch_drum[c].append(drum if ch is not None else c == GM_DRUM_CHANNEL)
+    ``drum_channels`` (1-based) if given, else on channel 10 and the channels that the ``context``
+    tracks make drum parts, from their key on (:func:`_drum_switches`)."""
+    switches = _drum_switches(context) if drum_channels is None else {}
 
     def on_drums(rows: np.ndarray) -> np.ndarray:
-        if drum_channel is not None:
-            keep = rows[:, 3] == drum_channel - 1
-        elif all(len(keys) == 1 for keys in switch_keys.values()):   # no drum-part SysEx
-            keep = rows[:, 3] == GM_DRUM_CHANNEL
+        if drum_channels is not None:
+            keep = np.isin(rows[:, 3], [c - 1 for c in drum_channels])
         else:
-            keep = np.array([switch_drum[c][bisect_right(switch_keys[c], (t, i, n)) - 1]
-                             for t, i, n, c in rows[:, :4].tolist()], dtype=bool).reshape(-1)
+            keep = rows[:, 3] == GM_DRUM_CHANNEL
+            for c, (keys, states) in switches.items():
+                on_c = np.flatnonzero(rows[:, 3] == c)
+                keep[on_c] = [states[bisect_right(keys, (t, i, n)) - 1]
+                              for t, i, n in rows[on_c, :3].tolist()]
         return rows if keep.all() else rows[keep]
 
     return on_drums
 
 
 def _read_part(path, context: list[_Track], chosen: list[_Track], division: int, note_map, td11,
-               drum_channel, label: str, log) -> MidiRead:
+               drum_channels: tuple[int, ...] | None, label: str, log) -> MidiRead:
     """Read drum events from ``chosen`` tracks, with tempo, meter and SysEx from ``context`` tracks."""
     smpte = bool(division & 0x8000)
     tick_s = 1.0 / (SMPTE_FPS[(division >> 8) - 256] * (division & 0xFF)) if smpte else 0.0
@@ -621,7 +790,7 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
     seconds = (lambda tick: tick * tick_s) if smpte else (lambda tick: float(tmap.q_to_s(tick / division)))
     quarters = (lambda tick: float(tmap.s_to_q(tick * tick_s))) if smpte else (lambda tick: tick / division)
 
-    on_drums = _drum_part(context, drum_channel)
+    on_drums = _drum_part(context, drum_channels)
     hits = on_drums(_merged(chosen, "notes"))
     twin = _doubles(hits)
     doubles, hits = int(twin.sum()), hits[~twin] if twin.any() else hits
@@ -653,6 +822,7 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
     meter_q = [m for i, m in enumerate(meter_q) if i + 1 == len(meter_q) or meter_q[i + 1][0] > m[0]]
     beats, bars = _beat_grid(tmap, meter_q, float(tmap.s_to_q(duration)))
     channels = Counter((hits[:, 3] + 1).tolist())
+    asked = drum_channels or (GM_DRUM_CHANNEL + 1,)
     used = sorted(set(hits[:, 1].tolist())) or [t.index for t in chosen]
     names = {t.index: t.name for t in chosen}
     track = f"{label}{'s' if len(used) > 1 else ''} " + ", ".join(
@@ -664,7 +834,8 @@ def _read_part(path, context: list[_Track], chosen: list[_Track], division: int,
         beats=beats, downbeats=bars, meter_known=bool(tempos or meters),
         hihat_pedal=np.array(pedal, dtype=np.float64).reshape(-1, 2),
         unmapped=dict(sorted(unmapped.items())), doubles_removed=doubles,
-        drum_channel=drum_channel or (channels.most_common(1)[0][0] if channels else GM_DRUM_CHANNEL + 1),
+        drum_channel=channels.most_common(1)[0][0] if channels else asked[0],
+        drum_channels=drum_channels or tuple(sorted(channels)) or asked,
         track=track, note_map_name=name, warnings=(),
     )
 
@@ -695,8 +866,9 @@ def _drum_events(hits: np.ndarray, secs: np.ndarray, table: Mapping[int, str]) -
                           [names[k] for k in source.tolist()])
 
 
-def _nothing_to_play(path: str, read: MidiRead, tracks: list[_Track], drum_channel, fmt: int) -> MidiError:
-    where = f"channel {drum_channel or 10}" + (
+def _nothing_to_play(path: str, read: MidiRead, tracks: list[_Track], drum_channels, fmt: int) -> MidiError:
+    asked = drum_channels or (GM_DRUM_CHANNEL + 1,)
+    where = f"channel{'s' if len(asked) > 1 else ''} {', '.join(map(str, asked))}" + (
         f" in {len(tracks)} sequence(s) of SMF type 2" if fmt == 2 else "")
     if read.unmapped:
         listed = ", ".join(f"{n}x{c}" for n, c in read.unmapped.items())

@@ -24,7 +24,8 @@ class Reading:
     performance: Performance
 
 
-def read_performance(midi_path: Path, kit: Kit, hands: str = "optimal", *, drum_channel: int | None = None,
+def read_performance(midi_path: Path, kit: Kit, hands: str = "optimal", *,
+                     drum_channel: int | str | tuple[int, ...] | None = None,
                      track: str | int | None = None, sequence: int | None = None) -> Reading:
     midi = read_midi(midi_path, kit.note_map, td11_overrides=kit.td11, drum_channel=drum_channel,
                      track=track, sequence=sequence)

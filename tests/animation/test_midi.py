@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import re
 import struct
 import warnings
@@ -12,8 +13,10 @@ import mido
 import numpy as np
 import pytest
 
+from mvrender.animation import midi
 from mvrender.animation.events import EVENT_TYPES
 from mvrender.animation.midi import MidiRead, load_note_map, read_midi
+from mvrender.cli import main
 from mvrender.errors import KitError, MidiError
 
 NOTE_MAP = load_note_map()
@@ -158,6 +161,71 @@ def test_gs_sysex_moves_the_drum_part(tmp_path):
     assert read(save(tmp_path, track, smf_type=0), drum_channel=10).events[0].note == 36
 
 
+def bank(msb: int, ch: int, t: int = 0) -> mido.Message:
+    return mido.Message("control_change", channel=ch, control=0, value=msb, time=t)
+
+
+def xg(*data: int) -> mido.Message:
+    """Yamaha XG parameter change SysEx: 43 10 4C hh mm ll dd."""
+    return mido.Message("sysex", data=[0x43, 0x10, 0x4C, *data])
+
+
+def test_xg_drum_voices_make_drum_parts(tmp_path):
+    # bank select MSB 127 (an XG drum voice) makes channel 11 a drum part, merged with channel 10, until
+    # another bank is selected there; bank 0 on channel 10 (as GM files send) changes nothing
+    track = [bank(0, 9), bank(127, 10), mido.Message("program_change", channel=10, program=0),
+             on(38, 0, ch=10), on(36, 10, ch=9), bank(0, 10, t=10), on(42, 10, ch=10), on(44, 10, ch=9)]
+    r = read(save(tmp_path, track, smf_type=0))
+    assert [(e.note, e.source) for e in r.events] == [(38, "track 0 ch 11"), (36, "track 0 ch 10"),
+                                                        (44, "track 0 ch 10")]
+    assert r.drum_channels == (10, 11) and r.drum_channel == 10
+    assert [e.note for e in read(save(tmp_path, track, smf_type=0), drum_channel=11).events] == [38, 42]
+
+
+def test_xg_part_mode_and_resets(tmp_path):
+    gs_reset = mido.Message("sysex", data=[0x41, 0x10, 0x42, 0x12, 0x40, 0x00, 0x7F, 0x00, 0x41])
+    xg_on = xg(0x00, 0x00, 0x7E, 0x00)
+    track = [xg(0x08, 0x02, 0x07, 0x01), on(38, 0, ch=2),           # XG part 3 set to a drum mode
+             xg_on, on(40, 10, ch=2),                              # XG System On: back to normal
+             gs_reset, bank(127, 4), on(42, 10, ch=4),             # GS mode: bank 127 is the MT-32 set
+             xg_on, bank(127, 4), on(46, 10, ch=4), on(36, 0, ch=9)]
+    r = read(save(tmp_path, track, smf_type=0))
+    assert [(e.note, e.source) for e in r.events] == [(38, "track 0 ch 3"), (36, "track 0 ch 10"),
+                                                        (46, "track 0 ch 5")]
+    assert r.drum_channels == (3, 5, 10)
+
+
+def test_several_drum_channels_are_merged_into_one_part(tmp_path):
+    path = save(tmp_path, [on(36, ch=9), on(38, 480, ch=10), on(42, 480, ch=3), on(60, 480, ch=0)])
+    for asked in ("10,11", " 11 , 10 ", (10, 11), [11, 10, 11]):
+        r = read(path, drum_channel=asked)
+        assert [e.note for e in r.events] == [36, 38] and r.drum_channels == (10, 11), asked
+    assert [e.note for e in read(path, drum_channel="4").events] == [42]
+    for bad in ("0", "17", "x", "10,", "", "10;11", "1_0", "١٠", True, 2.0, (), (10, None)):
+        with pytest.raises(MidiError, match=r"song\.mid: drum_channel: must be in 1\.\.16, got .* \(several: "
+                                            r"separated by commas, e\.g\. 10,11\)$"):
+            read(path, drum_channel=bad)
+    with pytest.raises(MidiError, match=r"no percussion notes on channels 12, 13 \(notes found on channels "
+                                        r"1, 4, 10, 11\)"):
+        read(path, drum_channel="12,13")
+
+
+def test_several_drum_channels_through_check(tmp_path, capsys):
+    path = save(tmp_path, [on(36, ch=9), on(38, 480, ch=10), on(42, 480, ch=3)])
+    assert main(["check", str(path), "--drum-channel", "10,11", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["drum_channel"] == [10, 11] and rep["per_type"] == {"BASS": 1, "SNARE": 1}
+    assert main(["check", str(path), "--drum-channel", "4", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["drum_channel"] == 4
+    assert main(["check", str(path), "--drum-channel", "10,11"]) == 0
+    assert "channel [10, 11]" in capsys.readouterr().out
+    for bad in ("10,x", "0", "10,,11"):
+        assert main(["check", str(path), "--drum-channel", bad]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"mvrender: error: {path}: drum_channel: must be in "
+                                                         f"1..16, got '{bad}'"), err
+
+
 def test_drum_channel_and_track_selection(tmp_path):
     path = save(tmp_path, [mido.MetaMessage("track_name", name="Piano"), on(60, ch=0)],
                 [mido.MetaMessage("track_name", name="Perc"), on(56, ch=3)], [on(36, 5)])
@@ -231,7 +299,7 @@ def test_beats_follow_meter_and_tempo_changes(tmp_path):
     (b"MThd\x00\x00\x00\x06\x00", r"MThd header cut off: the file has 9 bytes"),
     (b"MThd\x00\x00\x00\x06\x00\x01\x00\x00\x00\x60",
      r"no MTrk chunk found \(the header promises 0 tracks\)"),
-    (b"MThd\x00\x00\x00\x06\x00\x03\x00\x01\x00\x60", r"bad MThd header \(length 6, format 3\)"),
+    (b"MThd\x00\x00\x00\x05\x00\x01\x00\x01\x00\x60", r"bad MThd header length 5 at byte 4 \(allowed >= 6\)"),
     (b"MThd\x00\x00\x00\x06\x00\x00\x00\x01\x00\x00", r"time division is 0 ticks per quarter note"),
 ])
 def test_header_errors(tmp_path, data, message):
@@ -249,6 +317,65 @@ def test_event_errors_name_the_byte(tmp_path):
     with pytest.raises(MidiError,
                        match=r"event at byte 22 runs past the end of track 0's chunk \(bad track length\)"):
         read(raw(tmp_path, 96, b"\x00\x99\x24", EOT, fmt=1))
+
+
+@pytest.mark.parametrize("fmt", [3, 7, 0xFFFF])
+def test_unknown_smf_format_is_read_as_type_1_with_one_warning(tmp_path, fmt):
+    path = raw(tmp_path, 96, b"\x00\xff\x51\x03\x07\xa1\x20" + EOT, b"\x00\x99\x24\x64\x60\x99\x26\x64" + EOT,
+               fmt=fmt)
+    with pytest.warns(RuntimeWarning) as record:
+        r = read_midi(path, NOTE_MAP)
+    assert r.warnings == (f"unknown SMF format {fmt} in the MThd header (byte 8; known: 0, 1, 2): read as "
+                          "format 1 (tracks played together)",)
+    assert [str(w.message) for w in record] == [f"{path}: {r.warnings[0]}"]
+    assert times(r) == [0.0, 0.5] and r.track == "track 1"        # the tempo of track 0 applies: type 1
+
+
+@pytest.mark.parametrize("rt", range(0xF8, 0xFF))
+def test_system_real_time_bytes_are_skipped_with_one_warning(tmp_path, rt):
+    # 99 24 64 | 60 <rt> (an event of its own) | 00 26 64 (running status kept across it)
+    # | 60 99 <rt> 2A 64 | 60 2E <rt> 64 (real-time bytes among the data bytes, also under running status)
+    r_ = bytes([rt])
+    body = (b"\x00\x99\x24\x64" + b"\x60" + r_ + b"\x00\x26\x64" + b"\x60\x99" + r_ + b"\x2a\x64"
+            + b"\x60\x2e" + r_ + b"\x64" + EOT)
+    with pytest.warns(RuntimeWarning) as record:
+        r = read_midi(raw(tmp_path, 96, body), NOTE_MAP)
+    assert [e.note for e in r.events] == [36, 38, 42, 46]
+    assert times(r) == [0.0, 0.5, 1.0, 1.5]
+    name = midi.SYSTEM_NAMES[rt]
+    assert r.warnings == (f"track 0: skipped 3 system real-time messages, which belong on a MIDI cable, "
+                          f"not in a file (running status kept): 0x{rt:02X} ({name}) at byte 27, "
+                          f"0x{rt:02X} ({name}) at byte 33, 0x{rt:02X} ({name}) at byte 38",)
+    assert len(record) == 1
+
+
+def test_system_common_messages_are_skipped_and_undefined_ones_refused(tmp_path):
+    # F1 qq (MTC quarter frame), F2 ll mm (song position), F3 ss (song select), F6 (tune request)
+    body = (b"\x00\x99\x24\x64\x00\xf1\x12\x00\xf2\x01\x02\x00\xf3\x05\x00\xf6\x00\xfc\x60\x26\x64"
+            + b"\x00\xfe" * 5 + EOT)
+    r = read(raw(tmp_path, 96, body))
+    assert [e.note for e in r.events] == [36, 38] and times(r) == [0.0, 0.5]
+    assert r.warnings == ("track 0: skipped 10 system real-time and common messages, which belong on a MIDI "
+                          "cable, not in a file (running status kept): 0xF1 (MTC quarter frame) at byte 27, "
+                          "0xF2 (song position) at byte 30, 0xF3 (song select) at byte 34 and 7 more",)
+    for undefined in (0xF4, 0xF5):
+        with pytest.raises(MidiError, match=rf"illegal status byte 0x{undefined:02X} at byte 27 \(track 0\): "
+                                            r"an undefined system message, of unknown length"):
+            read(raw(tmp_path, 96, b"\x00\x99\x24\x64\x00" + bytes([undefined]) + EOT))
+    with pytest.raises(MidiError, match=r"status byte inside a system message at byte 27 \(track 0\)"):
+        read(raw(tmp_path, 96, b"\x00\x99\x24\x64\x00\xf2\x01\x99\x24\x64" + EOT))
+    with pytest.raises(MidiError, match=r"status byte inside a channel message at byte 22 \(track 0\)"):
+        read(raw(tmp_path, 96, b"\x00\x99\x24\xf4\x64" + EOT))       # only real-time bytes may come there
+
+
+def test_real_time_bytes_and_format_through_check(tmp_path, capsys):
+    path = raw(tmp_path, 96, b"\x00\x99\x24\x64\x60\xfc\x00\x26\x64" + EOT, fmt=5)
+    assert main(["check", str(path), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["events_read"] == 2 and rep["per_type"] == {"BASS": 1, "SNARE": 1}
+    assert [w.split(":")[0] for w in rep["warnings"]] == [
+        "unknown SMF format 5 in the MThd header (byte 8; known", "track 0"]
+    assert "0xFC (stop) at byte 27" in rep["warnings"][1]
 
 
 def test_absurd_length_is_refused(tmp_path):
@@ -311,7 +438,7 @@ TRICKY = {
         r"no percussion notes on channel 10 \(notes found on channels 1\)",
     "js_test-empty-file.mid": r"empty file \(0 bytes\).*MThd",
     "js_test-empty.mid": r"no percussion notes on channel 10 \(the file has no notes\)",
-    "js_test-illegal-message-all.mid": r"illegal status byte 0xF1 at byte 187 \(track 0\)",
+    "js_test-illegal-message-all.mid": r"illegal status byte 0xF4 at byte 197 \(track 0\)",   # F1-F3 skipped
     "js_test-non-midi-track.mid": r"no percussion notes on channel 10 \(notes found on channels 1\)",
     "js_test-not-a-midi-file.mid": r"not a Standard MIDI File: no 'MThd' header at byte 0",
     "js_test-note-on-velocity.mid": r"no percussion notes on channel 10 \(notes found on channels 1\)",

@@ -80,13 +80,18 @@ def random_meta(rng: random.Random) -> bytes:
 
 
 def random_sysex(rng: random.Random) -> bytes:
-    """F0 sysex (a GS drum-part change, GS reset, GM System On or random bytes) or an F7 escape."""
-    kind = rng.choice(["gs part", "gs reset", "gm on", "random", "escape", "escape"])
+    """F0 sysex (a GS drum-part change, GS reset, XG part mode, XG System On, GM System On or random
+    bytes) or an F7 escape."""
+    kind = rng.choice(["gs part", "gs reset", "xg part", "xg on", "gm on", "random", "escape", "escape"])
     if kind == "gs part":
         part = rng.choice([0x10, 0x11, 0x19, 0x1A])
         body = bytes([0x41, 0x10, 0x42, 0x12, 0x40, part, 0x15, rng.choice([0, 1, 2]), 0x00, 0xF7])
     elif kind == "gs reset":
         body = bytes([0x41, 0x10, 0x42, 0x12, 0x40, 0x00, 0x7F, 0x00, 0x41, 0xF7])
+    elif kind == "xg part":
+        body = bytes([0x43, 0x10, 0x4C, 0x08, rng.choice([0, 9, 10, 11]), 0x07, rng.choice([0, 1, 3]), 0xF7])
+    elif kind == "xg on":
+        body = bytes([0x43, 0x10, 0x4C, 0x00, 0x00, 0x7E, 0x00, 0xF7])
     elif kind == "gm on":
         body = bytes([0x7E, 0x7F, 0x09, 0x01, 0xF7])
     elif kind == "random":
@@ -99,8 +104,8 @@ def random_sysex(rng: random.Random) -> bytes:
 def random_channel(rng: random.Random, drums: bool) -> tuple[int, bytes]:
     """(status, data bytes) of a random channel message, on the drum channel (10) mostly if ``drums``."""
     ch = 9 if drums and rng.random() < 0.8 else rng.randrange(16)
-    kind = rng.choices(["on", "on0", "off", "cc", "cc4", "program", "pressure", "poly", "bend"],
-                       [40, 8, 6, 6, 6, 3, 3, 3, 3])[0]
+    kind = rng.choices(["on", "on0", "off", "cc", "cc4", "bank", "program", "pressure", "poly", "bend"],
+                       [40, 8, 6, 6, 6, 2, 3, 3, 3, 3])[0]
     note = rng.choice(DRUM_NOTES) if ch == 9 else rng.randrange(128)
     if kind == "on":
         return 0x90 | ch, bytes([note, rng.randrange(1, 128)])
@@ -110,6 +115,8 @@ def random_channel(rng: random.Random, drums: bool) -> tuple[int, bytes]:
         return 0x80 | ch, bytes([note, rng.randrange(128)])
     if kind in ("cc", "cc4"):
         return 0xB0 | ch, bytes([4 if kind == "cc4" else rng.randrange(128), rng.randrange(128)])
+    if kind == "bank":       # bank select MSB: 127 is an XG drum voice
+        return 0xB0 | ch, bytes([0, rng.choice([0, 8, 126, 127, 127])])
     if kind == "program":
         return 0xC0 | ch, bytes([rng.randrange(128)])
     if kind == "pressure":
@@ -119,15 +126,33 @@ def random_channel(rng: random.Random, drums: bool) -> tuple[int, bytes]:
     return 0xE0 | ch, bytes([rng.randrange(128), rng.randrange(128)])
 
 
+def random_system(rng: random.Random) -> bytes:
+    """A system real-time byte (F8 … FE) or system common message (F1, F2, F3, F6): no part of a MIDI
+    file, but found in some; the decoders skip them."""
+    status = rng.choice([0xF1, 0xF2, 0xF3, 0xF6, *range(0xF8, 0xFF)])
+    return bytes([status]) + bytes(rng.randrange(128) for _ in range(midi.SYSTEM_SKIPPED[status]))
+
+
+def with_real_time(rng: random.Random, data: bytes, first: int = 0) -> bytes:
+    """``data`` (a channel message's data bytes) with a system real-time byte before one of them, from
+    the ``first`` on (1 for running status: a real-time byte first would be an event of its own)."""
+    if len(data) <= first:
+        return data
+    at = rng.randrange(first, len(data))
+    return data[:at] + bytes([rng.randrange(0xF8, 0xFF)]) + data[at:]
+
+
 def random_track(rng: random.Random, n_events: int, *, drums: bool = True, scannable: bool = True,
                  name: bytes | None = None) -> bytes:
-    """An MTrk body of ``n_events`` random events, running status wherever allowed (also across meta
-    and sysex events). ``scannable``: never running status after a one-data-byte message (program
-    change, channel pressure), the one valid thing the scanner leaves to the decoder."""
+    """An MTrk body of ``n_events`` random events, running status wherever allowed (also across meta,
+    sysex and system events); in most tracks a few system real-time and common messages. Unless
+    ``scannable``, running status after a one-data-byte message (program change, channel pressure) and
+    real-time bytes among a message's data bytes: valid things the scanner leaves to the decoder."""
     out = bytearray()
     if name is not None:
         out += b"\x00" + meta(0x03, name)
     running = None
+    system = 0.02 if rng.random() < 0.7 else 0.0     # how often a system message comes
     for _ in range(n_events):
         out += varlen(random_delta(rng))
         r = rng.random()
@@ -135,16 +160,19 @@ def random_track(rng: random.Random, n_events: int, *, drums: bool = True, scann
             out += random_meta(rng)
         elif r < 0.07:
             out += random_sysex(rng)
+        elif r < 0.07 + system:
+            out += random_system(rng)
         else:
             status, data = random_channel(rng, drums)
             if running is not None and rng.random() < 0.5:
                 status = running      # the same status again, so that it can be left out
                 data = data[:1] if status & 0xF0 in (0xC0, 0xD0) else (data + b"\x40")[:2]
             one_byte = status & 0xF0 in (0xC0, 0xD0)
+            interleave = not scannable and rng.random() < 0.01
             if status == running and (not scannable or not one_byte) and rng.random() < 0.8:
-                out += data
+                out += with_real_time(rng, data, first=1) if interleave else data
             else:
-                out += bytes([status]) + data
+                out += bytes([status]) + (with_real_time(rng, data) if interleave else data)
             running = status
     ending = rng.random()
     if ending < 0.8:
@@ -175,10 +203,13 @@ def random_smf(rng: random.Random, *, scannable: bool = True) -> bytes:
 
 def track_fields(tr) -> dict:
     """Everything a decoded track holds, exactly (the tables with their dtypes, the lists by repr)."""
-    return {"index": tr.index, "name": tr.name, "end_tick": tr.end_tick,
-            "notes": (tr.notes.dtype, tr.notes.shape, tr.notes.tolist()),
-            "cc4": (tr.cc4.dtype, tr.cc4.shape, tr.cc4.tolist()),
-            "tempos": repr(tr.tempos), "meters": repr(tr.meters), "drum_parts": repr(tr.drum_parts)}
+    out = {"index": tr.index, "name": tr.name, "end_tick": tr.end_tick,
+           **{name: (t.dtype, t.shape, t.tolist()) for name, t in (("notes", tr.notes), ("cc4", tr.cc4),
+                                                                  ("bank", tr.bank))},
+           "tempos": repr(tr.tempos), "meters": repr(tr.meters), "drum_parts": repr(tr.drum_parts),
+           "resets": repr(tr.resets)}
+    assert set(out) == {f.name for f in fields(tr)}, "a _Track field the comparison does not cover"
+    return out
 
 
 def decode_both(data: bytes, pos: int, end: int, index: int = 0):
@@ -306,7 +337,8 @@ def test_damaged_files_fail_or_read_the_same_with_and_without_the_scanner(tmp_pa
         if damage == "flip":
             data[at] = rng.randrange(256)
         elif damage == "status":
-            data[at] = rng.choice([0x80, 0x9A, 0xC3, 0xF1, 0xF4, 0xFF, 0xF0, 0xF7, 0x8F])
+            data[at] = rng.choice([0x80, 0x9A, 0xC3, 0xF1, 0xF2, 0xF4, 0xF5, 0xF8, 0xFC, 0xFE, 0xFF, 0xF0,
+                                   0xF7, 0x8F])
         elif damage == "drop":
             del data[at]
         elif damage == "insert":
@@ -328,6 +360,10 @@ def test_damaged_files_fail_or_read_the_same_with_and_without_the_scanner(tmp_pa
     (b"\x00\x99\x24\x40" * 300 + b"\x00\xF4", "an illegal status byte"),
     (b"\x00\x24\x40" + b"\x00\x99\x24\x40" * 300, "a data byte with no running status"),
     (b"\x00\x99\x24\x40" * 300 + b"\x00\x99\x24\x99", "a status byte inside a channel message"),
+    (b"\x00\x99\x24\x40" * 300 + b"\x00\x99\xF8\x24\x40", "a real-time byte among a message's data bytes"),
+    (b"\x00\x99\x24\x40" * 300 + b"\x00\x24\xFE\x40", "a real-time byte among running status data bytes"),
+    (b"\x00\x99\x24\x40" * 300 + b"\x00\xF2\x10\x99", "a status byte inside a system common message"),
+    (b"\x00\x99\x24\x40" * 300 + b"\x00\xF5", "an undefined system common status"),
     (b"\x00\x99\x24\x40" * 300 + b"\x00\x99\x24", "an event cut off by the end of the chunk"),
     (b"\x00\x99\x24\x40" * 300 + b"\x00\xFF\x01\x10abc", "a meta event running past the chunk"),
     (b"\x00\x99\x24\x40" * 300 + b"\x00\xFF\x01\x81\x80\x80\x80\x00", "a meta length of 5 bytes"),
@@ -366,6 +402,20 @@ def test_scanner_keeps_running_status_across_meta_and_sysex():
     (fast, _), (slow, _) = decode_both(body, 0, len(body))
     assert fast is not None and track_fields(fast) == track_fields(slow)
     assert fast.notes[:3, 4].tolist() == [0x24, 0x26, 0x2A] and len(fast.notes) == 300   # vel 0: off
+
+
+def test_scanner_skips_system_messages_and_keeps_running_status():
+    # 99 24 40 | 10 FC | 00 26 50 (running) | 00 F2 01 02 | 10 2A 60 (running) | 00 F8 x3 | 00 F6
+    body = (b"\x00\x99\x24\x40" + b"\x10\xFC" + b"\x00\x26\x50" + b"\x00\xF2\x01\x02" + b"\x10\x2A\x60"
+            + b"\x00\xF8" * 3 + b"\x00\xF6") * 100
+    data = b"\x00" * 30 + body
+    (fast, fast_log), (slow, slow_log) = decode_both(data, 30, len(data), index=2)
+    assert fast is not None and track_fields(fast) == track_fields(slow) and fast_log == slow_log
+    assert fast.notes[:3, 4].tolist() == [0x24, 0x26, 0x2A] and len(fast.notes) == 300
+    assert fast.notes[:3, 0].tolist() == [0, 16, 32] and fast.end_tick == 100 * 32
+    assert fast_log == ["track 2: skipped 600 system real-time and common messages, which belong on a MIDI "
+                        "cable, not in a file (running status kept): 0xFC (stop) at byte 35, 0xF2 (song "
+                        "position) at byte 40, 0xF8 (timing clock) at byte 47 and 597 more"]
 
 
 def test_scanner_reads_four_byte_delta_times():
