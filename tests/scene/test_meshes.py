@@ -237,9 +237,9 @@ def test_cymbal_tops_contain_hit_points(kit, kparts, event):
 
 
 def test_kick_beater_touches_the_head_at_contact(kit, kparts):
-    from mvrender.animation.kit import _rigid, rotation_x
+    from mvrender.animation.kit import rigid, rotation_x
     axle = kit.beater_axle("kick")
-    contact = _rigid(rotation_x(kit.beater_contact_angle()), axle)
+    contact = rigid(rotation_x(kit.beater_contact_angle()), axle)
     head = world(kparts["pedal.kick.beater.head"].mesh, contact)
     batter_z = kit.pieces["kick"].position[2]
     assert head.vertices[:, 2].min() == pytest.approx(batter_z, abs=1e-3)
