@@ -143,6 +143,22 @@ def cymbal_top(diameter: float, r: float | np.ndarray) -> float | np.ndarray:
     return float(out) if out.ndim == 0 else out
 
 
+def kit_file(kit_path: Path, name: str, field: str, *, shipped: bool = False) -> Path:
+    """A file a kit names (its note map, a mesh, an image), which must lie in the kit file's folder: an
+    absolute path, a ``..`` or a link that leads out of it is refused (KitError naming the kit and the
+    field), so a kit from someone else cannot make mvrender open any file. ``shipped``: a plain file name
+    missing there is taken from mvrender's own kits/ (a user's copy of a shipped kit keeps working)."""
+    folder = Path(kit_path).resolve().parent
+    relative = Path(name)
+    full = (folder / relative).resolve()
+    if relative.is_absolute() or ".." in relative.parts or not full.is_relative_to(folder):
+        raise KitError(f"{name!r} must be a file in the kit's own folder ({folder}), not a path out of it",
+                       path=kit_path, field=field)
+    if shipped and not full.exists() and len(relative.parts) == 1 and (data_dir("kits") / relative).is_file():
+        return data_dir("kits") / relative
+    return full
+
+
 def _check_image(path: Path, kit_path: Path, field: str) -> None:
     """KitError (naming the kit file and ``field``) unless ``path`` is an image Pillow can decode."""
     from PIL import Image, UnidentifiedImageError
@@ -256,8 +272,12 @@ class Kit:
         image = self.pieces[name].front_head
         if image is None:
             return None
-        path = Path(image).expanduser()
-        return path if path.is_absolute() else self.path.parent / path
+        return kit_file(self.path, image, f"pieces.{name}.front_head", shipped=True)
+
+    def mesh_path(self, name: str) -> Path | None:
+        """Piece ``name``'s mesh file (``mesh``, in the kit file's folder), or None."""
+        mesh = self.pieces[name].mesh
+        return None if mesh is None else kit_file(self.path, mesh, f"pieces.{name}.mesh")
 
     def resolve(self, event_type: str) -> str | None:
         """The kit's event type for a paper event type (through aliases), or None if unplayable."""
@@ -425,7 +445,11 @@ def load_kit(name_or_path: str | Path) -> Kit:
         base_name = data["mirror_of"]
         if not isinstance(base_name, str):
             raise KitError(f"{base_name!r} is not a kit name", path=path, field="mirror_of")
-        base_path = kit_path(base_name if base_name.endswith(".toml") else base_name, relative_to=path.parent)
+        base_file = base_name if base_name.endswith(".toml") else f"{base_name}.toml"
+        base_path = kit_file(path, base_file, "mirror_of", shipped=True)
+        if not base_path.is_file():
+            raise KitError(f"no kit {base_name!r} beside this one or among mvrender's kits", path=path,
+                           field="mirror_of")
         base = read_toml(base_path, KitError)
         if "mirror_of" in base:
             raise KitError("a mirrored kit cannot mirror another mirrored kit", path=path, field="mirror_of")
@@ -436,7 +460,7 @@ def load_kit(name_or_path: str | Path) -> Kit:
     spec = validate(data, KitFile, path, KitError)
     from mvrender.animation.midi import load_note_map  # the note map lives with the MIDI reader
 
-    maps = load_note_map(path.parent / spec.note_map)
+    maps = load_note_map(kit_file(path, spec.note_map, "note_map", shipped=True))
     return Kit(spec, path, dict(maps.gm), dict(maps.td11))
 
 

@@ -26,7 +26,6 @@ meshes). All meshes are closed solids (or unions of closed solids) with outward 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -721,9 +720,7 @@ def _cowbell(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, 
 
 
 def _mesh_file(acc: PartCollector, kit: Kit, name: str, pc: Piece) -> None:
-    path = Path(pc.mesh)
-    if not path.is_absolute():
-        path = kit.path.parent / path
+    path = kit.mesh_path(name)
     if not path.exists():
         raise SceneError("mesh file not found", path=path, field=f"pieces.{name}.mesh")
     try:

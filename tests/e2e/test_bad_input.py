@@ -125,3 +125,28 @@ def test_a_whole_video_too_long_to_hold_is_refused(capsys, tmp_path):
     _fails(capsys, "render", DEMO_MID, "--audio", REPO / "demo" / "demo.wav", "--audio-offset", "1e9", "-o",
            tmp_path / "late.mp4", "--config", "draft", "--quiet", needle="frames would need about")
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ('note_map = "notemap-gm.toml"', 'note_map = "../../../../etc/passwd"', "note_map"),
+    ('note_map = "notemap-gm.toml"', 'note_map = "/etc/passwd"', "note_map"),
+    ('kind = "snare"', 'kind = "snare"\nmesh = "/etc/hostname"', "pieces.snare.mesh"),
+    ('front_head = "logo-rock.png"', 'front_head = "../../../../etc/hostname"', "pieces.kick.front_head"),
+])
+def test_a_kit_cannot_name_files_outside_its_folder(capsys, tmp_path, old, new, field):
+    text = (REPO / "kits" / "rock.toml").read_text()
+    assert old in text
+    kit = tmp_path / "rock.toml"
+    kit.write_text(text.replace(old, new, 1))
+    cmd = ("still", DEMO_MID, "--time", "1", "-o", tmp_path / "s.png", "--kit", kit, "--config", "draft",
+           "--set", "render.width=32", "--set", "render.height=18")
+    line = _fails(capsys, *cmd, needle=f"{kit}: {field}: ")
+    assert "must be a file in the kit's own folder" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rock.toml"]
+
+
+def test_a_copy_of_a_shipped_kit_alone_elsewhere_still_loads(capsys, tmp_path):
+    kit = tmp_path / "rock.toml"
+    kit.write_text((REPO / "kits" / "rock.toml").read_text())   # its note map and logo are not copied
+    capsys.readouterr()
+    assert main(["check", str(DEMO_MID), "--kit", str(kit)]) == 0, capsys.readouterr().err
