@@ -118,6 +118,9 @@ def _still_parser(sub) -> None:
     _config_args(s, "render preset in configs/ or a .toml (default preview)")
     s.add_argument("-o", "--output", type=Path, required=True,
                    help=".png (tonemapped sRGB) or .exr (linear, for `mvrender compare`)")
+    s.add_argument("--json", action="store_true",
+                   help="also print what the frame shows as JSON: the camera, the image boxes of head, "
+                        "hands and kit, head_visible")
 
 
 def _compare_parser(sub) -> None:
@@ -265,8 +268,12 @@ def _print_cuts(args, song) -> int:
 def cmd_still(args) -> int:
     from mvrender import pipeline
 
-    out = pipeline.still(request(args), args.time, args.output)
-    print(f"wrote {out}")
+    report = {} if args.json else None
+    out = pipeline.still(request(args), args.time, args.output, report=report)
+    if report is not None:
+        print(json.dumps({"image": str(out), **report}, indent=1))
+    else:
+        print(f"wrote {out}")
     return 0
 
 

@@ -104,6 +104,15 @@ class Song:
     def grid(self) -> SongGrid:
         return SongGrid.from_midi(self.reading.midi)
 
+    @cached_property
+    def subject(self):
+        """Where the kit, the head and the hands are over the whole song (scene.framing.Subject): what
+        the camera rigs frame, the same for a still and for every frame of a render."""
+        from mvrender.scene.framing import song_subject, subject_times
+
+        times = subject_times(self.duration_s, [e.time_s for e in self.reading.performance.events])
+        return song_subject(self.kit, self.library.skeleton, self.motion(times))
+
     @property
     def duration_s(self) -> float:
         return self.reading.performance.duration_s
@@ -194,7 +203,8 @@ def scene_plan(song: Song, cfg: Config, events: np.ndarray):
     """What the scene of this song is built from (scene.view.ScenePlan)."""
     from mvrender.scene.view import ScenePlan
 
-    return ScenePlan(kit=song.kit, skeleton=song.library.skeleton, cfg=cfg, events=events, grid=song.grid)
+    return ScenePlan(kit=song.kit, skeleton=song.library.skeleton, cfg=cfg, events=events, grid=song.grid,
+                     subject=song.subject)
 
 
 def frame_renderer(song: Song, cfg: Config, motion: Motion, *, exact_subframes: bool = True,
@@ -207,16 +217,43 @@ def frame_renderer(song: Song, cfg: Config, motion: Motion, *, exact_subframes: 
                          song.motion_at() if exact_subframes else None, variant)
 
 
-def still(req: Request, time_s: float, output: Path) -> Path:
-    """One frame of the song at ``time_s`` → ``output`` (.png sRGB or .exr linear), written atomically."""
+def still(req: Request, time_s: float, output: Path, report: dict | None = None) -> Path:
+    """One frame of the song at ``time_s`` → ``output`` (.png sRGB or .exr linear), written atomically.
+    ``report``: a dict to fill with what the frame shows (``still --json``: ``shot_report``)."""
     from mvrender.video.frames import check_still_args, write_still
 
     cfg = config_of(req)
     song = read_song(req)
     check_still_args(output, time_s)
     motion = song.motion(np.array([float(time_s)]))
-    linear, rgb = frame_renderer(song, cfg, motion, variant=req.variant).render(0)
-    return write_still(output, linear, rgb, exr_half=cfg.output.exr_half)
+    renderer = frame_renderer(song, cfg, motion, variant=req.variant)
+    linear, rgb = renderer.render(0)
+    path = write_still(output, linear, rgb, exr_half=cfg.output.exr_half)
+    if report is not None:
+        report.update(shot_report(renderer, motion, float(time_s)))
+    return path
+
+
+def shot_report(renderer, motion: Motion, time_s: float) -> dict:
+    """What frame 0 of ``motion`` (at ``time_s``) shows through ``renderer`` (a FrameRenderer): the rig,
+    the camera (position, target, fov in degrees across the width), the image boxes of the head, the
+    hands and the kit (0..1, x right, y down; None behind the camera) and ``head_visible``, the
+    fraction of the head that nothing hides (Mitsuba's rays through the loaded scene)."""
+    from mvrender.scene.framing import frame_boxes, head_visible
+
+    staging, cfg = renderer.staging, renderer.cfg
+    rig, since, own = staging.shot(time_s)
+    origin, target, _, fov = staging.framing.at(time_s, rig, since, own)
+    track = staging.camera(np.array([time_s]), np.array([time_s]), motion)
+    renderer.scene.apply(motion, 0, track, 0, None)       # the scene exactly at the frame's time
+    subject = staging.plan.subject
+    head = head_visible(renderer.scene.scene, origin, subject.head, motion.joint("head")[0])
+    boxes = frame_boxes(subject, motion, 0, track.to_world[0], float(track.fov[0]), staging.framing.aspect)
+    return {"time_s": time_s, "rig": rig, "width": cfg.render.width, "height": cfg.render.height,
+            "camera": {"position": [round(float(v), 5) for v in origin],
+                       "target": [round(float(v), 5) for v in target], "fov": round(float(fov), 4)},
+            "boxes": {k: None if b is None else [round(v, 5) for v in b] for k, b in boxes.items()},
+            "head_visible": round(head, 4)}
 
 
 # -- stage 4: the render job --------------------------------------------------------------------------------
@@ -431,9 +468,11 @@ def check_report(song: Song) -> dict:
 def shot_list(song: Song, cfg: Config) -> list:
     """The auto-director's shots for this song (what ``camera.rig = "auto"`` renders)."""
     from mvrender.animation.motion import event_table
+    from mvrender.scene.camera import Framing
     from mvrender.scene.director import plan_shots
 
-    return plan_shots(event_table(song.reading.performance), song.grid, song.kit, cfg.camera)
+    framing = Framing(cfg.camera, song.subject, cfg.render.width / cfg.render.height, song.grid)
+    return plan_shots(event_table(song.reading.performance), song.grid, song.kit, framing)
 
 
 def solve_poses(req: Request) -> tuple[Path | None, PoseLibrary]:

@@ -86,9 +86,10 @@ class Shot:
     reason: str            # "start", "phrase", "crash after fill", "fill" (joined with ", ")
 
 
-def plan_shots(events: np.ndarray, grid: SongGrid, kit, cam: CameraConfig,
-               end_s: float | None = None) -> list[Shot]:
-    """The auto-director's shot list for the whole song (deterministic)."""
+def plan_shots(events: np.ndarray, grid: SongGrid, kit, framing, end_s: float | None = None) -> list[Shot]:
+    """The auto-director's shot list for the whole song (deterministic). ``framing``: the rigs placed
+    for this song and frame shape (camera.Framing; its ``cam`` is the camera config)."""
+    cam: CameraConfig = framing.cam
     d: DirectorConfig = cam.director
     times = events["time_s"].astype(np.float64) if len(events) else np.zeros(0)
     last = float(times.max()) if len(times) else 0.0
@@ -128,7 +129,7 @@ def plan_shots(events: np.ndarray, grid: SongGrid, kit, cam: CameraConfig,
         t1 = bounds[k + 1][0] if k + 1 < len(bounds) else math.inf
         sel = (times >= t0) & (times < t1)
         prev = [s.rig for s in shots[-2:]]
-        rig = _choose(events[sel], weight, kit, cam, grid, t0, min(t1, end_s), prev, k)
+        rig = _choose(events[sel], weight, kit, framing, t0, min(t1, end_s), prev, k)
         shots.append(Shot(float(t0), float(t1), rig, why))
     return shots
 
@@ -143,10 +144,9 @@ def _rarity(events: np.ndarray) -> dict[str, float]:
     return {str(t): 1.0 / math.sqrt(c) for t, c in zip(types, counts)}
 
 
-def _choose(seg: np.ndarray, weight: dict[str, float], kit, cam: CameraConfig, grid: SongGrid, t0: float,
-            t1: float, prev: list[str], index: int) -> str:
-    from mvrender.scene.camera import rig_pose
-
+def _choose(seg: np.ndarray, weight: dict[str, float], kit, framing, t0: float, t1: float, prev: list[str],
+            index: int) -> str:
+    cam = framing.cam
     rigs = list(cam.director.rigs)
     if len(rigs) == 1 or index == 0:  # the first rig listed opens the song
         return rigs[0]
@@ -167,8 +167,9 @@ def _choose(seg: np.ndarray, weight: dict[str, float], kit, cam: CameraConfig, g
             continue
         score = 0.0
         for tm in mid:
-            o, g, up, fov = rig_pose(rig, tm, cam, grid, since=t0)
-            score += sum(w * _visibility(points[t], sizes[t], o, g, up, fov) for t, w in played.items())
+            o, g, up, fov = framing.pose(rig, tm, since=t0)
+            score += sum(w * _visibility(points[t], sizes[t], o, g, up, fov, framing.aspect)
+                         for t, w in played.items())
         score /= total * len(mid)
         if len(prev) > 1 and rig == prev[-2]:
             score *= 0.85

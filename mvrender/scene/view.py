@@ -1,8 +1,8 @@
 """The scene of one song as a frame renderer sees it: what to build, the camera and light cues over time,
 and the Mitsuba scene loaded once and updated per (sub-)frame.
 
-    plan = ScenePlan(kit, skeleton, cfg, events, grid)    # plain, picklable: what a worker gets
-    staging = Staging(plan)                               # the director's shots, the light cues
+    plan = ScenePlan(kit, skeleton, cfg, events, grid, subject)   # plain, picklable: what a worker gets
+    staging = Staging(plan)                               # the rigs framed, the director's shots, the cues
     track = staging.camera(times, frame_shot_times, motion)   # CameraTrack at those times
     scene = LoadedScene(plan, staging, motion, track)     # mi.load_dict once
     scene.apply(motion, j, track, j, t)                   # one sub-frame's poses, camera, lights
@@ -22,9 +22,10 @@ from mvrender.animation.motion import Motion
 from mvrender.animation.skeleton import Skeleton
 from mvrender.config import Config
 from mvrender.scene.builder import collect_parts, scene_dict
-from mvrender.scene.camera import CameraTrack, camera_track
+from mvrender.scene.camera import CameraTrack, Framing
 from mvrender.scene.catcher import CATCHER_ID, alpha_integrator_dict, alpha_stage, catcher_mesh
 from mvrender.scene.director import plan_shots, shot_at
+from mvrender.scene.framing import Subject
 from mvrender.scene.lights import LightCues
 from mvrender.scene.stage import load_stage
 from mvrender.scene.update import Poser, SceneUpdater
@@ -36,6 +37,7 @@ class ScenePlan:
 
     events : the Motion's played events (EVENT_DTYPE), for the director and the light cues
     grid   : the song's beats and bars
+    subject: where the kit, the head and the hands are over the whole song, for the rigs' framing
     """
 
     kit: Kit
@@ -43,6 +45,7 @@ class ScenePlan:
     cfg: Config
     events: np.ndarray
     grid: SongGrid
+    subject: Subject
 
 
 def integrator_dict(cfg: Config) -> dict:
@@ -75,22 +78,32 @@ def sensor_dict(cfg: Config, camera: np.ndarray, fov: float | None = None,
 
 
 class Staging:
-    """The camera and the lights over the song: the director's shot list (``camera.rig = "auto"``; a cut
-    never falls inside a frame) and the light cues (which follow the song)."""
+    """The camera and the lights over the song: the rigs framed for the song and the frame's shape, the
+    director's shot list (``camera.rig = "auto"``; a cut never falls inside a frame) and the light cues
+    (which follow the song)."""
 
     def __init__(self, plan: ScenePlan):
-        cam = plan.cfg.camera
+        cfg = plan.cfg
         self.plan = plan
-        self.shots = plan_shots(plan.events, plan.grid, plan.kit, cam) if cam.rig == "auto" else None
-        self.cues = LightCues(plan.cfg.cues, plan.kit, plan.events, plan.grid)
+        self.framing = Framing(cfg.camera, plan.subject, cfg.render.width / cfg.render.height, plan.grid)
+        self.shots = (plan_shots(plan.events, plan.grid, plan.kit, self.framing)
+                      if cfg.camera.rig == "auto" else None)
+        self.cues = LightCues(cfg.cues, plan.kit, plan.events, plan.grid)
+
+    def shot(self, t: float) -> tuple[str, float, bool]:
+        """(rig, shot start s, whether it is the config's own rig) at ``t`` seconds."""
+        if self.shots is None:
+            return self.plan.cfg.camera.rig, 0.0, True
+        s = shot_at(self.shots, float(t))
+        return s.rig, s.start_s, False
 
     def camera(self, times: np.ndarray, shot_times: np.ndarray, motion: Motion) -> CameraTrack:
         """The camera at ``times`` (T,) s; ``shot_times`` (T,) s picks each time's shot (its frame's time,
         so all sub-frames of a frame share a shot); ``motion`` at ``times`` (for focus on the hands)."""
         shots = None
         if self.shots is not None:
-            shots = [(s.rig, s.start_s) for s in (shot_at(self.shots, float(t)) for t in shot_times)]
-        return camera_track(self.plan.cfg.camera, times, self.plan.grid, shots, self._focus_points(motion))
+            shots = [self.shot(t)[:2] for t in shot_times]
+        return self.framing.track(times, shots, self._focus_points(motion))
 
     def lights_at(self, t: float) -> dict | None:
         """The cue lights' state at ``t`` s (None when the config has no cue spots)."""

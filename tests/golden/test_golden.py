@@ -122,10 +122,14 @@ def test_golden(case: Case, request):
 
 
 def _moved(case: Case, dx: float) -> tuple[str, ...]:
-    from mvrender.scene.camera import RIGS
+    from mvrender.config import load_config
+    from mvrender.scene.camera import Framing
 
-    rig = next(s.split("=")[1].strip("'") for s in case.sets if s.startswith("camera.rig="))
-    o = np.array(RIGS[rig].origin) + np.array([dx, 0.0, 0.0])
+    cfg = load_config(BASE, list(case.sets))
+    song = _song(case.kit)
+    rig = cfg.camera.rig
+    framing = Framing(cfg.camera, song.subject, cfg.render.width / cfg.render.height, song.grid)
+    o = framing.placed(rig, own=True).origin + np.array([dx, 0.0, 0.0])
     return (f"camera.position=[{o[0]:.6f}, {o[1]:.6f}, {o[2]:.6f}]",)
 
 

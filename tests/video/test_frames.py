@@ -240,7 +240,6 @@ def test_still_then_compare_is_the_config_loop(tmp_path):
 
 @pytest.mark.slow
 def test_sub_frames_are_computed_per_block_of_frames(song):
-    from mvrender.scene.camera import camera_track
     from mvrender.video.frames import BLOCK
 
     times = np.arange(BLOCK + 6) / 24
@@ -251,5 +250,5 @@ def test_sub_frames_are_computed_per_block_of_frames(song):
         np.testing.assert_allclose(sub, times[i] + np.array([-0.125, 0.125]) / 24)
         np.testing.assert_allclose(fr.subframe_motion(i).frame_times, sub)
         np.testing.assert_allclose(fr.camera(i).to_world,
-                                   camera_track(fr.cfg.camera, sub, fr.staging.plan.grid).to_world)
+                                   fr.staging.framing.track(sub).to_world)
     assert fr.render(BLOCK + 5)[1].shape == (18, 32, 3)
