@@ -204,7 +204,7 @@ def scene_plan(song: Song, cfg: Config, events: np.ndarray):
     from mvrender.scene.view import ScenePlan
 
     return ScenePlan(kit=song.kit, skeleton=song.library.skeleton, cfg=cfg, events=events, grid=song.grid,
-                     subject=song.subject)
+                     subject=song.subject, body=song.profile.spec.body, looks=song.profile.spec.looks)
 
 
 def frame_renderer(song: Song, cfg: Config, motion: Motion, *, exact_subframes: bool = True,

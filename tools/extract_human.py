@@ -11,8 +11,9 @@ folder. Only the wheel's zip is read (no torch, no anny import). What is written
   joint) that matches the MakeHuman pose: every joint of ours sits where the mesh's joint is;
 - a few skinning influences per vertex over "skin bones", each one of our joints with a twist fraction
   (the upper arm and forearm carry part of their joint's twist, like MakeHuman's twist bones);
-- both hands closed around the stick of each grip ("matched" in ``vertices``, "traditional" in
-  ``grip_traditional``), at the skeleton's grip point;
+- both hands closed around the stick of each grip: "matched" in ``vertices``, "traditional" in
+  ``traditional_vertices_L|R`` (the forearm and hand vertices ``traditional_ids_L|R``), each with the
+  stick lying where the skeleton's grip frame puts it;
 - a region per vertex (skin, shirt, trousers, hair) for the clothes and looks.
 
 The MakeHuman bones are mapped to our joints; a bone we do not have gives its weight to its nearest
@@ -25,6 +26,7 @@ import argparse
 import gzip
 import hashlib
 import io
+import itertools
 import json
 import subprocess
 import sys
@@ -298,6 +300,207 @@ def joint_weights(bones, dense: np.ndarray, names: tuple[str, ...]) -> np.ndarra
 
 
 # ---------------------------------------------------------------------------------------------------------
+# hands: closed around the stick of each grip
+# ---------------------------------------------------------------------------------------------------------
+STICK_RADIUS = 0.0072   # the stick's shaft (body_meshes.stick_meshes)
+CONTACT = STICK_RADIUS + 0.0015     # metres from the stick's axis that the skin gripping it keeps
+SLIDE = 0.07            # metres the hand may hold the stick off its grip point, along the stick
+# where the stick lies in the open hand, in the hand's frame (h: wrist → middle knuckle, l: towards the
+# index finger, n: out of the palm): a point (h share of the wrist → middle knuckle line, or "web": between
+# thumb and index knuckles; depth out of the palm, metres) and the direction of the tip (l, h, n)
+GRIP_SHAPES = {
+    "matched": (0.8, 0.028, (np.cos(np.radians(50.0)), np.sin(np.radians(50.0)), 0.0)),  # heel → index
+    "traditional": ("web", 0.02, (-0.75, 0.55, 0.35)),    # in the thumb's web, across the ring finger
+}
+
+
+def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` radians about ``axis``."""
+    a = axis / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
+
+
+def _about(R: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(4, 4): rotation R about a point."""
+    M = np.eye(4)
+    M[:3, :3], M[:3, 3] = R, centre - R @ centre
+    return M
+
+
+def _blend(v: np.ndarray, w: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Vertices moved by M with weights w (V,): linear blend with staying put."""
+    return v + w[:, None] * (v @ M[:3, :3].T + M[:3, 3] - v)
+
+
+def _axis_distance(p: np.ndarray, point: np.ndarray, d: np.ndarray) -> np.ndarray:
+    q = p - point
+    return np.linalg.norm(q - np.outer(q @ d, d), axis=1)
+
+
+class Hand:
+    """One open MakeHuman hand in the fitted mesh: its finger joints, frame and bones' weights."""
+
+    def __init__(self, src: Source, fit: Fit, side: str):
+        shift = fit.P[f"wrist.{side}"] - fit.mh[f"wrist.{side}"]
+
+        def cube(name: str) -> np.ndarray:
+            return src.cube(name.format(m=side.lower())) - fit.origin + shift
+
+        self.wrist = cube("joint-{m}-hand")
+        self.joints = {k: [cube(f"joint-{{m}}-finger-{k}-{i}") for i in range(1, 5)] for k in range(1, 6)}
+        h = self.joints[3][0] - self.wrist
+        self.h = h / np.linalg.norm(h)
+        lat = self.joints[2][0] - self.joints[5][0]
+        lat -= (lat @ self.h) * self.h
+        self.l = lat / np.linalg.norm(lat)
+        n = np.cross(self.h, self.l)
+        self.n = n if n @ (self.joints[1][3] - self.joints[3][0]) > 0 else -n    # the thumb is palm-side
+        self.weights: dict[str, np.ndarray] = {}
+        for bone, pairs in src.weights.items():
+            if bone.endswith(f".{side}") and bone.startswith(("finger", "metacarpal", "wrist", "lowerarm")):
+                w = np.zeros(len(src.all_vertices))
+                np.add.at(w, np.array([p[0] for p in pairs]), [p[1] for p in pairs])
+                self.weights[bone[:-2]] = w
+        self.hand_weight = sum(w for b, w in self.weights.items() if not b.startswith("lowerarm"))
+        self.forearm_weight = self.hand_weight + self.weights["lowerarm01"] + self.weights["lowerarm02"]
+
+    def finger(self, k: int, flex: tuple[float, float, float]) -> dict[str, np.ndarray]:
+        """{bone: (4, 4)} of finger k (2..5) flexed at its three joints by ``flex`` degrees."""
+        J, G, out = self.joints[k], np.eye(4), {}
+        for i in range(3):
+            G = G @ _about(_rot(np.cross(J[i + 1] - J[i], self.n), np.radians(flex[i])), J[i])
+            out[f"finger{k}-{i + 1}"] = G
+        return out
+
+    def thumb(self, x) -> dict[str, np.ndarray]:
+        """{bone: (4, 4)} of the thumb: x = rotation at its base about n, h, l and flexion of its two
+        joints, degrees."""
+        J = self.joints[1]
+        rv = np.radians(x[0]) * self.n + np.radians(x[1]) * self.h + np.radians(x[2]) * self.l
+        G = _about(_rot(rv, np.linalg.norm(rv)) if np.linalg.norm(rv) > 1e-9 else np.eye(3), J[0])
+        out = {"finger1-1": G}
+        for i, a in ((1, x[3]), (2, x[4])):
+            G = G @ _about(_rot(np.cross(J[i + 1] - J[i], self.n), np.radians(a)), J[i])
+            out[f"finger1-{i + 1}"] = G
+        return out
+
+    def centreline(self, k: int, G: dict[str, np.ndarray], n: int = 5) -> np.ndarray:
+        """(3 n, 3) points along finger k's bones as ``G`` moves them."""
+        J, pts = self.joints[k], []
+        for i in range(3):
+            M = G[f"finger{k}-{i + 1}"]
+            for t in np.linspace(0.0, 1.0, n):
+                pts.append(M[:3, :3] @ (J[i] + (J[i + 1] - J[i]) * t) + M[:3, 3])
+        return np.array(pts)
+
+    def skin(self, k: int, v: np.ndarray) -> dict[str, np.ndarray]:
+        """{bone: (N, 3) vertices it moves most} of finger k's three bones (1: the thumb)."""
+        bones = [f"finger{k}-{i}" for i in (1, 2, 3)]
+        w = np.stack([self.weights[b] for b in bones], axis=1)
+        most = np.where(w.max(axis=1) > 0.5, w.argmax(axis=1), -1)
+        return {b: v[most == i] for i, b in enumerate(bones)}
+
+    def stick(self, grip: str) -> tuple[np.ndarray, np.ndarray]:
+        """(point, unit tip direction) of the stick of ``grip`` in the open hand."""
+        at, depth, (a_l, a_h, a_n) = GRIP_SHAPES[grip]
+        base = (0.5 * (self.joints[1][1] + self.joints[2][0]) if at == "web"
+                else self.wrist + at * (self.joints[3][0] - self.wrist))
+        d = a_l * self.l + a_h * self.h + a_n * self.n
+        return base + depth * self.n, d / np.linalg.norm(d)
+
+
+def wrap_finger(hand: Hand, k: int, v: np.ndarray, point: np.ndarray, d: np.ndarray) -> dict[str, np.ndarray]:
+    """Finger k (2..5) flexed to wrap the stick: the skin of its last two bones on the stick, none of it
+    through it (a grid over the first two joints; the last follows the second at 0.7)."""
+    skin = hand.skin(k, v)
+    best = None
+    for a0 in np.arange(0.0, 100.0, 2.5):
+        for a1 in np.arange(0.0, 115.0, 2.5):
+            G = hand.finger(k, (a0, a1, 0.7 * a1))
+            gaps = [_axis_distance(p @ G[b][:3, :3].T + G[b][:3, 3], point, d) - CONTACT
+                    for b, p in skin.items()]
+            through = sum(np.sum(np.minimum(g, 0.0) ** 2) for g in gaps)
+            cost = 1000.0 * through + gaps[2].min() ** 2 + gaps[1].min() ** 2 + 0.3 * gaps[0].min() ** 2
+            if best is None or cost < best[0]:
+                best = (cost, G)
+    return best[1]
+
+
+def wrap_thumb(hand: Hand, v: np.ndarray, point: np.ndarray, d: np.ndarray,
+               fingers: np.ndarray) -> dict[str, np.ndarray]:
+    """The thumb along the stick, the skin of its pad on it, none of it through the stick or the closed
+    fingers (points (N, 3)): a coarse grid, then Nelder-Mead, with the least turn that does it."""
+    from scipy.optimize import minimize
+    from scipy.spatial import cKDTree
+
+    skin, tree = hand.skin(1, v), cKDTree(fingers)
+
+    def cost(x):
+        G = hand.thumb(x)
+        posed = {b: p @ G[b][:3, :3].T + G[b][:3, 3] for b, p in skin.items()}
+        gaps = [_axis_distance(p, point, d) - CONTACT for p in posed.values()]
+        clear = np.concatenate([tree.query(p)[0] for p in posed.values()]) - 0.002
+        tip = hand.centreline(1, G)
+        tip = (tip[-1] - tip[-5]) / np.linalg.norm(tip[-1] - tip[-5])
+        return (gaps[2].min() ** 2 + 1000.0 * sum(np.sum(np.minimum(g, 0.0) ** 2) for g in gaps)
+                + 1000.0 * np.sum(np.minimum(clear, 0.0) ** 2) + 1e-9 * np.sum(np.square(x))
+                + 1e-5 * (1.0 - tip @ d))
+
+    turns = range(-60, 61, 20)
+    start = min(itertools.product(turns, turns, turns, (0, 30, 60), (0, 30, 60)), key=cost)
+    x = minimize(cost, np.array(start, float), method="Nelder-Mead",
+                 options={"maxiter": 3000, "xatol": 0.1, "fatol": 1e-12}).x
+    return hand.thumb(x)
+
+
+def close_hand(hand: Hand, v: np.ndarray, grip: str) -> np.ndarray:
+    """The vertices with ``hand`` closed around the stick of ``grip`` (linear blend over its bones)."""
+    point, d = hand.stick(grip)
+    T: dict[str, np.ndarray] = {}
+    closed = []
+    for k in (2, 3, 4, 5):
+        G = wrap_finger(hand, k, v, point, d)
+        T.update(G)
+        closed += [p @ G[b][:3, :3].T + G[b][:3, 3] for b, p in hand.skin(k, v).items()]
+    T.update(wrap_thumb(hand, v, point, d, np.concatenate(closed)))
+    acc, total = np.zeros_like(v), np.zeros(len(v))
+    for bone, M in T.items():
+        w = hand.weights[bone]
+        acc += w[:, None] * (v @ M[:3, :3].T + M[:3, 3])
+        total += w
+    return acc + (1.0 - total)[:, None] * v
+
+
+def onto_stick(hand: Hand, v: np.ndarray, grip: str, grip_world: np.ndarray, elbow: np.ndarray) -> np.ndarray:
+    """The closed hand turned at its wrist and the forearm at the elbow until the hand's stick lies on
+    the skeleton's (``grip_world``: the grip frame, tip along its -Y), within SLIDE of the grip point."""
+    point, d = hand.stick(grip)
+    wrist, target_dir, grip_point = hand.wrist.copy(), -grip_world[:3, 1], grip_world[:3, 3]
+    for _ in range(6):
+        M = _about(rotation_between(d, target_dir), wrist)
+        v, point, d = _blend(v, hand.hand_weight, M), M[:3, :3] @ point + M[:3, 3], M[:3, :3] @ d
+        aim = grip_point + target_dir * np.clip((point - grip_point) @ target_dir, -SLIDE, SLIDE)
+        a, b = point - elbow, aim - elbow
+        M = _about(rotation_between(a / np.linalg.norm(a), b / np.linalg.norm(b)), elbow)
+        v, point, d = _blend(v, hand.forearm_weight, M), M[:3, :3] @ point + M[:3, 3], M[:3, :3] @ d
+        wrist = M[:3, :3] @ wrist + M[:3, 3]
+    aim = grip_point + target_dir * np.clip((point - grip_point) @ target_dir, -SLIDE, SLIDE)
+    return v + hand.forearm_weight[:, None] * (aim - point)
+
+
+def gripping(src: Source, fit: Fit, v: np.ndarray, grip: str) -> np.ndarray:
+    """The vertices with both hands holding their sticks in ``grip``."""
+    sk = build_skeleton((0.0, 0.0, 0.0), Proportions(), {"L": grip, "R": grip})
+    world = forward_kinematics(sk.parents, sk.offsets, fit.bind_angles[None])[0]
+    for side in SIDES:
+        hand = Hand(src, fit, side)
+        v = onto_stick(hand, close_hand(hand, v, grip), grip, world[sk.index(f"grip.{side}")],
+                       fit.P[f"elbow.{side}"])
+    return v
+
+
+# ---------------------------------------------------------------------------------------------------------
 # regions: what each quad is dressed in
 # ---------------------------------------------------------------------------------------------------------
 REGIONS = ("skin", "shirt", "trousers", "hair", "eyes", "irises")
@@ -306,16 +509,22 @@ WAIST = 0.07            # metres above the pelvis joint: shirt above, trousers b
 SLEEVE = 0.45           # fraction of the upper arm the sleeve covers
 ANKLE_CUT = 0.025       # metres above the ankle joint: the bare foot below it is cut (the shoe hides it)
 HAIR_SOFT = 0.012       # metres over which the hair's stand-off fades in from the hairline
+COLLAR = 0.5            # the shirt's stand-off fades out where the neck and head weigh this much
+
+
+HAIRLINE = (np.array([0.0, 1.0, 0.5]), 0.06)   # above (p - head)·g = c: high at the forehead, low at the nape
 
 
 def hairline(rel: np.ndarray) -> np.ndarray:
-    """How far (metres) above the hairline a point is, from its position relative to the head joint:
-    high at the forehead, low at the nape."""
-    return rel[:, 1] - (0.06 - 0.5 * rel[:, 2])
+    """How far (metres, along HAIRLINE's gradient) above the hairline points are, from their positions
+    (N, 3) relative to the head joint."""
+    g, c = HAIRLINE
+    return rel @ g - c
 
 
-def quad_regions(src: Source, fit: Fit, v: np.ndarray, W: np.ndarray) -> np.ndarray:
-    """(Q,) region index of every body quad (REGIONS), from its joints' weights and its centre."""
+def quad_regions(src: Source, fit: Fit, v: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, list]:
+    """(Q,) region index of every body quad (REGIONS), from its joints' weights and its centre, and the
+    seams that follow a plane: (region a, region b, point on the plane, its normal) each."""
     quads = src.faces["body"]
     names = np.array(fit.skeleton.names)
     qw = W[quads].sum(axis=1)                       # (Q, J)
@@ -323,17 +532,41 @@ def quad_regions(src: Source, fit: Fit, v: np.ndarray, W: np.ndarray) -> np.ndar
     c = v[quads].mean(axis=1)
     P = fit.P
     out = np.zeros(len(quads), dtype=np.int64)
+    shirt, trousers, skin, hair = (REGIONS.index(r) for r in ("shirt", "trousers", "skin", "hair"))
     legs = np.isin(dom, [f"{a}.{s}" for a in ("hip", "knee", "ankle") for s in SIDES])
     torso = np.isin(dom, ["pelvis", "spine", "chest", "clavicle.L", "clavicle.R"])
-    low = c[:, 1] < P["pelvis"][1] + WAIST
-    out[legs | (torso & low)] = REGIONS.index("trousers")
-    out[torso & ~low] = REGIONS.index("shirt")
+    waist = P["pelvis"] + [0.0, WAIST, 0.0]
+    low = c[:, 1] < waist[1]
+    out[legs | (torso & low)] = trousers
+    out[torso & ~low] = shirt
+    seams = [(shirt, trousers, waist, np.array([0.0, 1.0, 0.0]))]
     for s in SIDES:
         a, b = P[f"shoulder.{s}"], P[f"elbow.{s}"]
-        t = (c - a) @ (b - a) / np.sum((b - a) ** 2)
-        out[(dom == f"shoulder.{s}") & (t < SLEEVE)] = REGIONS.index("shirt")
-    out[(dom == "head") & (hairline(c - P["head"]) > 0)] = REGIONS.index("hair")
-    return out
+        u = (b - a) / np.linalg.norm(b - a)
+        out[(dom == f"shoulder.{s}") & ((c - a) @ u < SLEEVE * np.linalg.norm(b - a))] = shirt
+        seams.append((shirt, skin, a + SLEEVE * (b - a), u))
+    g, k = HAIRLINE
+    out[(dom == "head") & (hairline(c - P["head"]) > 0)] = hair
+    seams.append((hair, skin, P["head"] + k * g / (g @ g), g / np.linalg.norm(g)))
+    return out, seams
+
+
+def snap_seams(v: np.ndarray, quads: np.ndarray, region: np.ndarray, seams: list, reach: float = 0.02):
+    """The vertices with each plane seam's vertices (those within ``reach`` of its plane, on quads of both
+    regions) slid along the surface onto the plane, so the seam runs smooth instead of in quad steps."""
+    v = v.copy()
+    tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    normals = vertex_normals(v, tris)
+    for a, b, point, n in seams:
+        on_a, on_b = np.zeros(len(v), bool), np.zeros(len(v), bool)
+        on_a[quads[region == a]] = True
+        on_b[quads[region == b]] = True
+        f = (v - point) @ n
+        seam = np.flatnonzero(on_a & on_b & (np.abs(f) < reach))
+        along = n - np.outer(normals[seam] @ n, 1.0) * normals[seam]      # the plane's normal in the surface
+        step = f[seam] / np.maximum(np.sum(along * n, axis=1), 0.3)
+        v[seam] -= np.clip(step, -reach, reach)[:, None] * along
+    return v
 
 
 def feet(src: Source, fit: Fit, v: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -368,12 +601,13 @@ def vertex_normals(v: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
-def split_regions(v: np.ndarray, pieces: list[tuple[np.ndarray, int]], hair_fade: np.ndarray):
+def split_regions(v: np.ndarray, pieces: list[tuple[np.ndarray, int]], fade: dict[str, np.ndarray]):
     """One vertex copy per region (a vertex on a seam belongs to both sides), triangulated faces, and the
-    cloth and hair moved off the skin along the normals (the hair fading in from its hairline).
+    cloth and hair moved off the skin along the normals (by OFFSET times ``fade``: the hair fades in from
+    its hairline, the shirt from its collar, so those seams stay closed; sleeves and waist keep a hem).
 
-    pieces: (quads (N, 4), region) in the order of REGIONS; returns (vertex ids into v (V',), region (V',),
-    offset vertices (V', 3), triangles (T, 3) into V')."""
+    pieces: (quads (N, 4), region) in the order of REGIONS; fade: region → (len(v),) share of its offset;
+    returns (vertex ids into v (V',), region (V',), offset vertices (V', 3), triangles (T, 3) into V')."""
     all_tris = np.concatenate([np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]) for q, _ in pieces])
     normals = vertex_normals(v, all_tris)
     ids, regions, verts, tris, base = [], [], [], [], 0
@@ -383,7 +617,8 @@ def split_regions(v: np.ndarray, pieces: list[tuple[np.ndarray, int]], hair_fade
             continue
         used, local = np.unique(quads, return_inverse=True)
         local = local.reshape(quads.shape)
-        off = OFFSET.get(REGIONS[r], 0.0) * (hair_fade[used] if REGIONS[r] == "hair" else np.ones(len(used)))
+        off = OFFSET.get(REGIONS[r], 0.0) * (fade[REGIONS[r]][used] if REGIONS[r] in fade else 1.0)
+        off = np.broadcast_to(off, (len(used),))
         ids.append(used)
         regions.append(np.full(len(used), r))
         verts.append(v[used] + off[:, None] * normals[used])
@@ -413,12 +648,21 @@ def build(src: Source) -> dict[str, np.ndarray]:
     W = joint_weights(bones, dense, sk.names)
     v = fitted_vertices(src, fit, W)
     quads = src.faces["body"]
-    region = quad_regions(src, fit, v, W)
+    region, seams = quad_regions(src, fit, v, W)
+    v = snap_seams(v, quads, region, seams)
     keep = ~feet(src, fit, v, W)
     pieces = [(quads[keep & (region == r)], r) for r in range(len(REGIONS))] + eye_regions(src, fit, v)
-    hair_fade = np.clip(hairline(v - fit.P["head"]) / HAIR_SOFT, 0.0, 1.0)
-    ids, vregion, verts, tris = split_regions(v, pieces, hair_fade)
+    neck = W[:, sk.names.index("neck")] + W[:, sk.names.index("head")]
+    fade = {"hair": np.clip(hairline(v - fit.P["head"]) / HAIR_SOFT, 0.0, 1.0),
+            "shirt": np.clip((COLLAR - neck) / COLLAR, 0.0, 1.0)}
+    ids, vregion, verts, tris = split_regions(gripping(src, fit, v, "matched"), pieces, fade)
+    traditional = split_regions(gripping(src, fit, v, "traditional"), pieces, fade)[2]
     bone, weight = top_influences(dense[ids])
+    hands = {}
+    for side in SIDES:
+        moved = np.flatnonzero(Hand(src, fit, side).forearm_weight[ids] > 0)
+        hands[f"traditional_ids_{side}"] = moved.astype(np.uint16)      # (N,) vertices of this forearm
+        hands[f"traditional_vertices_{side}"] = traditional[moved].astype(np.float32)   # (N, 3)
     if len(verts) >= 2 ** 16:
         raise SystemExit(f"{len(verts)} vertices do not fit uint16 faces")
     return {
@@ -435,6 +679,7 @@ def build(src: Source) -> dict[str, np.ndarray]:
         "bind_angles": fit.bind_angles.astype(np.float32),          # (J, 3) degrees (rx, rz, ry)
         "proportions": np.array([getattr(sk.proportions, f) for f in PROPORTION_FIELDS], dtype=np.float32),
         "proportion_names": np.array(PROPORTION_FIELDS),
+        **hands,
     }
 
 

@@ -9,7 +9,10 @@ A profile is ``poses/<name>.toml`` with a ``[profile]`` table; its solved pose l
     grip = { L = "traditional", R = "matched" }
     stroke_height = 0.22              # metres the stick tip rises from DOWN to UP
     [profile.body]                    # a ~1.75 m adult by default; height scales every length
+    model = "human"                   # or "mannequin" (`body = "mannequin"` alone is short for this)
     height = 1.80
+    [profile.looks]                   # the human's colours, sRGB 0..1 (skin, hair, shirt, trousers, shoes)
+    shirt = [0.16, 0.33, 0.45]
     [profile.params]                  # kit parameter overrides (delta, a, rho, …)
     delta = 0.09
     [profile.elasticity]              # per event type
@@ -32,9 +35,13 @@ from mvrender.tomlio import Frozen, load_model
 
 REFERENCE_HEIGHT = 1.75
 Grip = Literal["matched", "traditional"]
+Unit = Annotated[float, pydantic.Field(ge=0.0, le=1.0)]
+Colour = tuple[Unit, Unit, Unit]
 
 
 class Body(Frozen):
+    model: Literal["mannequin", "human"] = pydantic.Field(
+        "human", description="the rendered drummer: a wooden mannequin or a skinned human")
     height: float = pydantic.Field(REFERENCE_HEIGHT, ge=1.3, le=2.2,
                                    description="metres, scales every length")
     upper_arm: float | None = pydantic.Field(None, ge=0.18, le=0.42)
@@ -42,6 +49,16 @@ class Body(Frozen):
     thigh: float | None = pydantic.Field(None, ge=0.3, le=0.6)
     shin: float | None = pydantic.Field(None, ge=0.3, le=0.6)
     stick_length: float | None = pydantic.Field(None, ge=0.3, le=0.5)
+
+
+class Looks(Frozen):
+    """The human drummer's colours, sRGB in 0..1 (the mannequin has its own)."""
+
+    skin: Colour = (0.80, 0.60, 0.49)
+    hair: Colour = (0.22, 0.15, 0.10)
+    shirt: Colour = (0.16, 0.33, 0.45)
+    trousers: Colour = (0.13, 0.15, 0.20)
+    shoes: Colour = (0.12, 0.12, 0.13)
 
 
 class ParamOverrides(Frozen):
@@ -57,8 +74,16 @@ class ProfileSpec(Frozen):
     grip: dict[Literal["L", "R"], Grip] = {"L": "matched", "R": "matched"}
     stroke_height: float = pydantic.Field(0.30, ge=0.05, le=0.6, description="metres")
     body: Body = Body()
+    looks: Looks = Looks()
     params: ParamOverrides = ParamOverrides()
     elasticity: dict[str, Annotated[float, pydantic.Field(ge=0.0, le=1.0)]] = {}
+
+
+    @pydantic.field_validator("body", mode="before")
+    @classmethod
+    def _model_alone(cls, value):
+        """``body = "human"`` is short for ``[profile.body] model = "human"``."""
+        return {"model": value} if isinstance(value, str) else value
 
 
 class ProfileFile(Frozen):

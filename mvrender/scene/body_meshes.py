@@ -164,7 +164,6 @@ class _Mannequin:
         self.add(f"body.hand.{side}", self.M, grip, fist, palm, thumb, knuckles)
 
     def leg(self, side: str) -> None:
-        s = self.s
         self.joint_ball(f"hip.{side}", 0.080)
         self.limb(f"body.thigh.{side}", f"hip.{side}", f"knee.{side}", 0.080, 0.055, 0.008)
         self.joint_ball(f"knee.{side}", 0.057)
@@ -172,10 +171,19 @@ class _Mannequin:
         self.joint_ball(f"ankle.{side}", 0.038)
         ankle, toe = f"ankle.{side}", f"toe.{side}"
         if ankle in self.names and toe in self.names:
-            t = self.offset[toe]  # ball of the foot, in the ankle frame (sole height, forwards -Z)
-            heel_z = 0.075 * s
-            toe_z = t[2] - 0.075 * s
-            self.add(f"body.shoe.{side}", "shoe", ankle, _shoe(t[1], heel_z, toe_z, 0.048 * s, self.n))
+            self.add(f"body.shoe.{side}", "shoe", ankle, _shoe(*self.shoe_size(side), self.n))
+
+    def shoe_size(self, side: str) -> tuple[float, float, float, float]:
+        """(sole y, heel z, toe z, half width) of a shoe in the ankle frame: the sole at the height of the
+        ball of the foot, forwards -Z."""
+        s, t = self.s, self.offset[f"toe.{side}"]
+        return t[1], 0.075 * s, t[2] - 0.075 * s, 0.048 * s
+
+
+def shoe_mesh(skeleton: Skeleton, side: str, detail: float = 1.0) -> trimesh.Trimesh:
+    """The mannequin's trainer on foot ``side``, in the ankle's frame (the human drummer wears them too)."""
+    m = _Mannequin(skeleton, detail)
+    return _shoe(*m.shoe_size(side), m.n)
 
 
 # ================================================================================================

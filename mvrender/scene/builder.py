@@ -15,6 +15,7 @@ import numpy as np
 from mvrender.animation.kit import Kit
 from mvrender.animation.skeleton import Skeleton
 from mvrender.scene.body_meshes import body_meshes, stick_meshes
+from mvrender.scene.human import SkinnedGroup, human_groups
 from mvrender.scene.kit_meshes import kit_meshes
 from mvrender.scene.materials import MATERIALS
 from mvrender.scene.shapes import MeshPart, render_arrays
@@ -42,11 +43,14 @@ class SceneParts:
     static_uv: dict[str, np.ndarray | None] = field(default_factory=dict)
     """mesh name → (V, 2) texture coordinates, or None (no part of that mesh has a UV map)"""
     moving: dict[str, MovingGroup] = field(default_factory=dict)
+    skinned: dict[str, SkinnedGroup] = field(default_factory=dict)
+    """mesh name → a region of the human drummer, skinned per frame (human.py)"""
 
     @property
     def triangle_count(self) -> int:
         return int(sum(len(m[2]) for m in self.static.values())
-                   + sum(len(g.faces) for g in self.moving.values()))
+                   + sum(len(g.faces) for g in self.moving.values())
+                   + sum(len(g.faces) for g in self.skinned.values()))
 
 
 def _safe(name: str) -> str:
@@ -54,11 +58,18 @@ def _safe(name: str) -> str:
 
 
 def collect_parts(kit: Kit, skeleton: Skeleton, stage: Stage, detail: float = 1.0,
-                  rest_parts: dict[str, np.ndarray] | None = None) -> SceneParts:
-    """Group every mesh of the kit, the drummer, the sticks and the stage by material and motion."""
-    pieces: list[MeshPart] = (kit_meshes(kit, detail) + body_meshes(skeleton, detail)
+                  rest_parts: dict[str, np.ndarray] | None = None, body: str = "mannequin",
+                  looks=None) -> SceneParts:
+    """Group every mesh of the kit, the drummer, the sticks and the stage by material and motion.
+
+    body: "mannequin" (rigid pieces on the joints) or "human" (a skinned body dressed in ``looks``, a
+    profile's Looks)."""
+    mannequin = body_meshes(skeleton, detail) if body == "mannequin" else []
+    pieces: list[MeshPart] = (kit_meshes(kit, detail) + mannequin
                               + stick_meshes(skeleton.proportions, detail) + stage_meshes(stage))
     out = SceneParts()
+    if body == "human":
+        out.skinned = {g.name: g for g in human_groups(skeleton, looks, detail)}
     static: dict[str, list[tuple]] = {}
     moving: dict[str, list[tuple[MeshPart, tuple]]] = {}
     uvs: dict[tuple[bool, str], list] = {}
@@ -134,5 +145,8 @@ def scene_dict(parts: SceneParts, stage: Stage, sensor: dict, integrator: dict,
     for name, g in parts.moving.items():
         v, n = initial_moving[name]
         d[name] = mitsuba_mesh(name, v, n, g.faces, bsdfs[g.material], g.uv)
+    for name, g in parts.skinned.items():
+        v, n = initial_moving[name]
+        d[name] = mitsuba_mesh(name, v, n, g.faces, mi.load_dict(g.bsdf))
     d.update(stage.emitters())
     return d

@@ -80,6 +80,19 @@ MATERIALS: dict[str, dict] = _Library({
     "mannequin": _satin(0.60, 0.43, 0.27, alpha=0.32),        # satin-varnished beech
     "mannequin.joint": _satin(0.32, 0.20, 0.11, alpha=0.28),  # darker walnut balls
     "shoe": _satin(0.03, 0.03, 0.035, alpha=0.45),
+    # the human drummer (scene/human.py tints the first colour of each to the profile's looks; a blend's
+    # other lobes keep their ratio to it)
+    "skin": {  # a soft sheen over a redder diffuse lobe: light scattered under the skin comes back redder
+        "type": "blendbsdf", "weight": 0.35,
+        "bsdf_0": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.38, "int_ior": 1.4,
+                   "diffuse_reflectance": _rgb(0.52, 0.33, 0.24)},
+        "bsdf_1": _diffuse(0.50, 0.25, 0.16),
+    },
+    "cloth.shirt": _diffuse(0.06, 0.12, 0.20),     # cotton
+    "cloth.trousers": _diffuse(0.025, 0.035, 0.06),  # dark denim
+    "hair": _satin(0.035, 0.022, 0.014, alpha=0.3),
+    "eye.white": _satin(0.60, 0.58, 0.55, alpha=0.08),
+    "eye.iris": _satin(0.045, 0.03, 0.02, alpha=0.05),
     # throne, rubber
     "cloth.seat": _satin(0.025, 0.025, 0.028, alpha=0.55),
     "rubber": _diffuse(0.02, 0.02, 0.02),

@@ -11,7 +11,8 @@ from mvrender.scene.builder import MovingGroup, SceneParts
 
 
 class Poser:
-    """Poses the moving groups from a Motion: world vertices and normals per group."""
+    """Poses the moving groups from a Motion: world vertices and normals per group (rigid pieces moved by
+    their joints or kit parts; the human's regions skinned)."""
 
     def __init__(self, parts: SceneParts, motion: Motion):
         self.groups = parts.moving
@@ -30,6 +31,9 @@ class Poser:
                 start += len(v)
             self._plan[name] = plan
             self._local[name] = (np.concatenate(g.local_vertices), np.concatenate(g.local_normals))
+        self.skinned = parts.skinned
+        self._bodies = {id(g.body): (g.body, [joints[n] for n in g.body.skeleton.names])
+                        for g in parts.skinned.values()}
 
     def pose(self, motion: Motion, frame: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """{group: (vertices (V, 3) float32, normals (V, 3) float32)} at one frame of ``motion``."""
@@ -45,6 +49,11 @@ class Poser:
                 v[sl] = lv[sl] @ R.T + t
                 n[sl] = ln[sl] @ R.T
             out[name] = (v.astype(np.float32), n.astype(np.float32))
+        posed = {key: body.pose(motion.joint_world[frame, order])
+                 for key, (body, order) in self._bodies.items()}   # each skinned body once per frame
+        for name, g in self.skinned.items():
+            v, n = posed[id(g.body)]
+            out[name] = (v[g.vertex_ids], n[g.vertex_ids])
         return out
 
 

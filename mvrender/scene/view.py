@@ -19,6 +19,7 @@ import numpy as np
 from mvrender.animation.grid import SongGrid
 from mvrender.animation.kit import Kit
 from mvrender.animation.motion import Motion
+from mvrender.animation.profile import Body, Looks
 from mvrender.animation.skeleton import Skeleton
 from mvrender.config import Config
 from mvrender.scene.builder import collect_parts, scene_dict
@@ -46,6 +47,8 @@ class ScenePlan:
     events: np.ndarray
     grid: SongGrid
     subject: Subject
+    body: Body = Body()          # the profile's body: which drummer is rendered ("human", "mannequin")
+    looks: Looks = Looks()       # the human's colours
 
 
 def integrator_dict(cfg: Config) -> dict:
@@ -133,7 +136,8 @@ class LoadedScene:
         stage, catcher = load_stage(cfg.stage), None
         if cfg.output.alpha:
             stage, catcher = alpha_stage(stage, cfg.output.floor)
-        self.parts = collect_parts(plan.kit, plan.skeleton, stage, cfg.render.detail)
+        self.parts = collect_parts(plan.kit, plan.skeleton, stage, cfg.render.detail, body=plan.body.model,
+                                   looks=plan.looks)
         self.poser = Poser(self.parts, motion)
         sensor = sensor_dict(cfg, track.to_world[0], track.fov[0], track.focus_distance[0])
         d = scene_dict(self.parts, stage, sensor, integrator_dict(cfg), self.poser.pose(motion, 0))
