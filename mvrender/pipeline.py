@@ -468,10 +468,10 @@ def check_report(song: Song) -> dict:
 def shot_list(song: Song, cfg: Config) -> list:
     """The auto-director's shots for this song (what ``camera.rig = "auto"`` renders)."""
     from mvrender.animation.motion import event_table
-    from mvrender.scene.camera import Framing
     from mvrender.scene.director import plan_shots
+    from mvrender.scene.view import staged_framing
 
-    framing = Framing(cfg.camera, song.subject, cfg.render.width / cfg.render.height, song.grid)
+    framing = staged_framing(cfg, song.subject, song.grid)
     return plan_shots(event_table(song.reading.performance), song.grid, song.kit, framing)
 
 

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from mvrender.config import CameraConfig
-from mvrender.scene.framing import Subject, fit_camera, fit_distance, half_extents
+from mvrender.scene.framing import Subject, fit_camera, fit_distance, half_extents, project
 from mvrender.scene.stage import look_at_matrix
 
 UP = (0.0, 1.0, 0.0)
@@ -33,7 +33,9 @@ WIDE = ("kit", "head", "hand.L", "hand.R", "body")
 ORBIT_STEPS = 72           # directions the orbit's radius is fitted over (every 5 degrees)
 LENS = 38.0                # degrees across the frame's long side: the rigs' lens unless they name one
 ORBIT_REACH = 2.6          # metres: the orbit's radius, within the studio's backdrop behind the drummer
-STAGE_REACH = 3.4          # metres: a wide shot's camera stays in front of the stage's lights (a wider lens)
+STAGE_REACH = 6.0          # metres: the farthest a wide shot's camera stands from its target (on the stage)
+LIT_REACH = 3.4            # metres: where no lens keeps the lights out, within the studio's lights
+LENS_STEP = 1.05           # the lenses a wide shot tries, each this much wider than the last
 CAMERA_CLEARANCE = 0.10    # metres a searched camera keeps from the shells, cymbals and the drummer
 
 
@@ -53,8 +55,9 @@ class Rig:
                 elevation are then the preferred ones, and the rig tries ``turn`` and ``tilt`` (degrees,
                 ranges in the same sense, every ``step``) and ``back`` (distances, × the nearest that
                 frames) for the view least hidden by the kit and the drummer's limbs (sightlines.py)
-    reach     : the farthest the camera may be from its target, metres (the orbit stays on the stage):
-                a wider lens where the framing needs more
+    reach     : metres: a wide shot takes the narrowest lens that keeps the stage's lights out of the
+                picture (``Framing.keep_out``) and, where none does, the one that brings its camera within
+                this reach; the orbit's radius never exceeds it (it stays in front of the backdrop)
     """
 
     azimuth: float
@@ -73,16 +76,16 @@ class Rig:
 
 
 RIGS = {
-    "front": Rig(0.0, 10.0, reach=STAGE_REACH),
+    "front": Rig(0.0, 10.0, reach=LIT_REACH),
     "three-quarter": Rig(30.0, 14.0, side="open", sees="face", turn=(15.0, 50.0), tilt=(6.0, 28.0),
-                         reach=STAGE_REACH),
-    "overhead": Rig(0.0, 72.0, up=(0.0, 0.0, -1.0), reach=STAGE_REACH),
+                         reach=LIT_REACH),
+    "overhead": Rig(0.0, 72.0, up=(0.0, 0.0, -1.0), reach=LIT_REACH),
     "kick-cam": Rig(60.0, 15.0, ("pedals",), margin=0.12, side="open", lens=60.0, sees="pedals",
                     turn=(-30.0, 180.0), tilt=(5.0, 60.0), back=(1.0, 1.3, 1.7, 2.2), step=(10.0, 5.0)),
     "hihat-close": Rig(40.0, 20.0, ("hihat", "hand.hihat"), margin=0.08, side="hihat"),
     "orbit": Rig(0.0, 15.0, reach=ORBIT_REACH),
     "handheld": Rig(22.0, 12.0, side="open", sees="face", turn=(10.0, 45.0), tilt=(6.0, 26.0),
-                    reach=STAGE_REACH),
+                    reach=LIT_REACH),
 }
 
 
@@ -114,10 +117,14 @@ class Framing:
     subject : what the shots frame, over the whole song (framing.song_subject)
     aspect  : the frame's width / height
     grid    : the song's beats and bars, for orbit turns and path keys in bars (None: 120 bpm 4/4)
+    keep_out: (N, 3) world points a wide shot keeps out of the picture (the stage's light panels,
+              ``light_panels``): its lens is the narrowest from which none shows
     """
 
-    def __init__(self, cam: CameraConfig, subject: Subject, aspect: float, grid=None):
+    def __init__(self, cam: CameraConfig, subject: Subject, aspect: float, grid=None,
+                 keep_out: np.ndarray | None = None):
         self.cam, self.subject, self.aspect, self.grid = cam, subject, float(aspect), grid
+        self.keep_out = np.zeros((0, 3)) if keep_out is None else np.asarray(keep_out, float).reshape(-1, 3)
         self._placed: dict[tuple[str, bool], Placed] = {}
         self._keys = None
 
@@ -155,12 +162,15 @@ class Framing:
     def _place(self, rig: str, own: bool) -> Placed:
         r, cam = RIGS[rig], self.cam
         pts, up = self.subject.points(self.frames(rig)), np.array(r.up)
-        back, origin, target, fov = self._view(rig, pts)
         margin = r.margin
-        if rig == "handheld" and cam.handheld > 0:   # room for the sway: origin ± a, target ± 0.66 a
-            sway = 1.66 * cam.handheld / float(np.linalg.norm(target - origin))
-            margin = min(margin + 0.55 * sway / min(half_extents(fov, self.aspect)), 0.4)
-            origin, target = fit_camera(pts, -back, up, fov, self.aspect, margin)
+        if rig == "handheld" and cam.handheld > 0:
+            # room for the sway (origin ± a, target ± 0.66 a), as a fraction of the frame: the frame's
+            # half-width at the subject, distance × tan(fov / 2), is about the same at any lens
+            fov = self.fov(rig)
+            origin, target = fit_camera(pts, -self.direction(rig), up, fov, self.aspect, margin)
+            reach = float(np.linalg.norm(target - origin)) * min(half_extents(fov, self.aspect))
+            margin = min(margin + 0.55 * 1.66 * cam.handheld / reach, 0.4)
+        back, origin, target, fov = self._view(rig, pts, margin)
         if own and cam.target is not None:
             target = np.array(cam.target, dtype=np.float64)
             origin = target + back * fit_distance(pts, target, -back, up, fov, self.aspect, margin)
@@ -168,17 +178,32 @@ class Framing:
             origin = np.array(cam.position, dtype=np.float64)
         return Placed(origin, target, up, fov)
 
-    def _fit(self, rig: str, pts: np.ndarray, back: np.ndarray):
-        """(back, origin, target, fov): the nearest camera along ``back`` framing ``pts``, with the lens
-        widened where that camera would stand beyond the rig's reach."""
+    def _fit(self, rig: str, pts: np.ndarray, back: np.ndarray, margin: float):
+        """(back, origin, target, fov): the nearest camera along ``back`` framing ``pts``. A rig with a
+        reach takes the narrowest lens, from its own up, whose camera stands on the stage (STAGE_REACH)
+        and sees none of the ``keep_out`` points; failing that, the lens that brings it within reach."""
         r = RIGS[rig]
         up = np.array(r.up)
 
         def fit(fov):
-            return fit_camera(pts, -back, up, fov, self.aspect, r.margin)
+            return fit_camera(pts, -back, up, fov, self.aspect, margin)
 
+        fov = self.fov(rig)
+        if r.reach is not None and "fov" not in self.cam.model_fields_set:
+            for f in fov * LENS_STEP ** np.arange(int(np.log(100.0 / fov) / np.log(LENS_STEP)) + 1):
+                origin, target = fit(f)
+                if np.linalg.norm(target - origin) <= STAGE_REACH and not self._shows_keep_out(
+                        origin, target, up, f):
+                    return back, origin, target, float(f)
         fov = self._widened(rig, lambda f: float(np.linalg.norm(np.subtract(*fit(f)))))
         return (back, *fit(fov), fov)
+
+    def _shows_keep_out(self, origin, target, up, fov: float) -> bool:
+        """Whether any ``keep_out`` point lies in front of this camera and inside its picture."""
+        if not len(self.keep_out):
+            return False
+        xy, z = project(self.keep_out, look_at_matrix(origin, target, up), fov, self.aspect)
+        return bool(np.any((z > 0) & np.all((xy >= -0.02) & (xy <= 1.02), axis=1)))
 
     def _widened(self, rig: str, need) -> float:
         """The rig's fov, or the narrowest wider one at which ``need(fov)`` (metres from the camera to its
@@ -192,27 +217,27 @@ class Framing:
             lo, hi = (lo, mid) if need(mid) <= reach else (mid, hi)
         return hi
 
-    def _view(self, rig: str, pts: np.ndarray):
+    def _view(self, rig: str, pts: np.ndarray, margin: float):
         """(direction to the camera, origin, target, fov): the rig's own view, or for a rig that ``sees``
         something the clearest of the views it may try."""
         r = RIGS[rig]
         if r.sees is None:
-            return self._fit(rig, pts, self.direction(rig))
+            return self._fit(rig, pts, self.direction(rig), margin)
         seen, sight = self.subject.sight_points(r.sees), self.subject.sightlines
         best, best_score = None, -math.inf
         for az in np.arange(r.turn[0], r.turn[1] + 1e-9, r.step[0]):
             for el in np.arange(r.tilt[0], r.tilt[1] + 1e-9, r.step[1]):
-                back, origin, target, fov = self._fit(rig, pts, self.direction(rig, az, el))
+                back, origin, target, fov = self._fit(rig, pts, self.direction(rig, az, el), margin)
                 for k in r.back:
                     o = target + k * (origin - target)
                     if o[1] < 0.08 or not sight.clear_around(o, CAMERA_CLEARANCE):
                         continue
                     clear = 1.0 - float(np.mean(sight.blocked(o, seen)))
                     score = (clear - 0.2 * (abs(az - r.azimuth) + abs(el - r.elevation)) / 90.0
-                             - 0.03 * (k - 1.0))
+                             - 0.03 * (k - 1.0) - self._shows_keep_out(o, target, np.array(r.up), fov))
                     if score > best_score + 1e-9:
                         best, best_score = (back, o, target, fov), score
-        return best if best is not None else self._fit(rig, pts, self.direction(rig))
+        return best if best is not None else self._fit(rig, pts, self.direction(rig), margin)
 
     def _orbit(self, own: bool) -> Placed:
         """The orbit's start (in front) about a pivot at the subject's centre, at the radius and height
@@ -328,3 +353,15 @@ def _noise(t: float, freq: float, seed: int) -> float:
     return (math.sin(2 * math.pi * freq * t + seed * 1.7) * 0.6
             + math.sin(2 * math.pi * freq * 2.13 * t + seed * 4.1) * 0.3
             + math.sin(2 * math.pi * freq * 4.71 * t + seed * 2.3) * 0.1)
+
+
+def light_panels(stage) -> np.ndarray:
+    """(L·81, 3) a 9 × 9 grid over each of a stage's area lights (stage.Stage), which a shot keeps out of
+    its picture (a light seen straight on is a blank panel)."""
+    out = []
+    for light in stage.lights:
+        m = look_at_matrix(light.position, light.target)
+        sx, sy = 0.5 * light.size[0], 0.5 * light.size[1]
+        grid = np.linspace(-1.0, 1.0, 9)
+        out += [m[:3, 3] + a * sx * m[:3, 0] + b * sy * m[:3, 1] for a in grid for b in grid]
+    return np.array(out, dtype=np.float64).reshape(-1, 3)

@@ -23,7 +23,7 @@ from mvrender.animation.profile import Body, Looks
 from mvrender.animation.skeleton import Skeleton
 from mvrender.config import Config
 from mvrender.scene.builder import collect_parts, scene_dict
-from mvrender.scene.camera import CameraTrack, Framing
+from mvrender.scene.camera import CameraTrack, Framing, light_panels
 from mvrender.scene.catcher import CATCHER_ID, alpha_integrator_dict, alpha_stage, catcher_mesh
 from mvrender.scene.director import plan_shots, shot_at
 from mvrender.scene.framing import Subject
@@ -80,6 +80,13 @@ def sensor_dict(cfg: Config, camera: np.ndarray, fov: float | None = None,
     return d
 
 
+def staged_framing(cfg: Config, subject: Subject, grid: SongGrid) -> Framing:
+    """The rigs placed for a song in the config's frame shape, keeping the stage's lights out of the wide
+    shots (they are not seen in an alpha render)."""
+    panels = None if cfg.output.alpha else light_panels(load_stage(cfg.stage))
+    return Framing(cfg.camera, subject, cfg.render.width / cfg.render.height, grid, keep_out=panels)
+
+
 class Staging:
     """The camera and the lights over the song: the rigs framed for the song and the frame's shape, the
     director's shot list (``camera.rig = "auto"``; a cut never falls inside a frame) and the light cues
@@ -88,7 +95,7 @@ class Staging:
     def __init__(self, plan: ScenePlan):
         cfg = plan.cfg
         self.plan = plan
-        self.framing = Framing(cfg.camera, plan.subject, cfg.render.width / cfg.render.height, plan.grid)
+        self.framing = staged_framing(cfg, plan.subject, plan.grid)
         self.shots = (plan_shots(plan.events, plan.grid, plan.kit, self.framing)
                       if cfg.camera.rig == "auto" else None)
         self.cues = LightCues(cfg.cues, plan.kit, plan.events, plan.grid)

@@ -11,15 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mvrender.config import RIG_NAMES, CameraConfig, load_config
-from mvrender.scene.camera import RIGS, Framing
+from mvrender.config import RIG_NAMES, load_config
+from mvrender.scene.camera import RIGS, Framing, light_panels
 from mvrender.scene.framing import fit_camera, frame_boxes, head_visible, image_box, project
-from mvrender.scene.stage import look_at_matrix
+from mvrender.scene.stage import load_stage, look_at_matrix
+from mvrender.scene.view import staged_framing
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO_MID = REPO / "demo" / "demo.mid"
 KITS = ("rock", "jazz", "metal", "rock-lefty")
 ASPECTS = {"16:9": 16 / 9, "9:16": 9 / 16, "1:1": 1.0}
+SIZES = {"16:9": (320, 180), "9:16": (180, 320), "1:1": (240, 240)}
 EDGE = 0.02          # what a rig frames stays this far (a fraction of the frame) inside every edge
 TIMES = (0.6, 6.2, 11.6, 13.15)   # a groove, the ride section, the tom fill, the crash after it
 
@@ -33,10 +35,11 @@ def song(kit: str):
 
 @cache
 def framing_of(kit: str, aspect: str) -> Framing:
-    """The rigs placed for the demo on ``kit`` in a frame of ``aspect`` (as any config without camera
-    overrides places them)."""
-    s = song(kit)
-    return Framing(CameraConfig(), s.subject, ASPECTS[aspect], s.grid)
+    """The rigs placed for the demo on ``kit`` in a frame of ``aspect``, as a render places them (the
+    studio's lights kept out of the wide shots)."""
+    w, h = SIZES[aspect]
+    cfg = load_config("draft", [f"render.width={w}", f"render.height={h}"])
+    return staged_framing(cfg, song(kit).subject, song(kit).grid)
 
 
 def framed(framing: Framing, rig: str) -> list[str]:
@@ -95,17 +98,21 @@ def test_every_rig_frames_its_subject_on_every_kit_and_aspect(rig, kit, aspect):
 
 
 @pytest.mark.parametrize("kit", KITS)
-def test_wide_shots_fill_the_frame_and_close_ups_are_close(kit):
-    """The framing is tight, not merely inside: a wide shot's subject spans most of the binding axis, and
-    the close-ups stand nearer than the wide shots."""
+def test_wide_shots_fill_the_frame_show_no_light_and_close_ups_are_close(kit):
+    """The framing is tight, not merely inside: a wide shot's subject spans most of the binding axis, no
+    light panel of the studio is in its picture, and the close-ups stand nearer than the wide shots."""
     s = song(kit)
+    panels = light_panels(load_stage("studio"))
     for name, aspect in ASPECTS.items():
         framing = framing_of(kit, name)
-        for rig in ("front", "three-quarter", "overhead"):
+        for rig in ("front", "three-quarter", "overhead", "handheld"):
             m = framing.track([0.0], [(rig, 0.0)]).to_world[0]
             pts = s.subject.points(framing.frames(rig))
-            x0, y0, x1, y1 = image_box(pts, m, framing.placed(rig).fov, aspect)
-            assert max(x1 - x0, y1 - y0) > 0.85, (rig, aspect)
+            fov = framing.placed(rig).fov
+            x0, y0, x1, y1 = image_box(pts, m, fov, aspect)
+            assert max(x1 - x0, y1 - y0) > (0.85 if rig != "handheld" else 0.7), (rig, aspect)
+            xy, z = project(panels, m, fov, aspect)
+            assert not np.any((z > 0) & np.all((xy >= 0) & (xy <= 1), axis=1)), (rig, aspect)
         dist = {r: np.linalg.norm(framing.placed(r).origin - framing.placed(r).target) for r in RIGS}
         assert dist["kick-cam"] < dist["hihat-close"] < min(dist["front"], dist["three-quarter"])
 
@@ -177,7 +184,7 @@ def test_still_json_prints_the_camera_and_what_the_frame_shows(tmp_path):
     assert 0.8 <= report["head_visible"] <= 1.0
     # the same numbers as the projection in this process: the camera looks from position at target
     s = song("rock")
-    framing = Framing(load_config("draft", ["camera.rig=front"]).camera, s.subject, 48 / 64, s.grid)
+    framing = staged_framing(load_config("draft", sets), s.subject, s.grid)
     origin, target, up, fov = framing.pose("front", 6.2, own=True)
     np.testing.assert_allclose(cam["position"], origin, atol=1e-4)
     np.testing.assert_allclose(cam["target"], target, atol=1e-4)
