@@ -54,7 +54,9 @@ class Rig:
     sees      : what must be in clear view ("face", "pedals"; Subject.sight_points): the azimuth and the
                 elevation are then the preferred ones, and the rig tries ``turn`` and ``tilt`` (degrees,
                 ranges in the same sense, every ``step``) and ``back`` (distances, × the nearest that
-                frames) for the view least hidden by the kit and the drummer's limbs (sightlines.py)
+                frames) for the view least hidden by the kit and the drummer's limbs (sightlines.py);
+                ``open_frame`` weighs how much of the whole picture is free of anything in front of the
+                subject (a close-up among stands and shells)
     reach     : metres: a wide shot takes the narrowest lens that keeps the stage's lights out of the
                 picture (``Framing.keep_out``) and, where none does, the one that brings its camera within
                 this reach; the orbit's radius never exceeds it (it stays in front of the backdrop)
@@ -72,6 +74,7 @@ class Rig:
     tilt: tuple[float, float] = (0.0, 0.0)
     back: tuple[float, ...] = (1.0,)
     step: tuple[float, float] = (5.0, 4.0)
+    open_frame: float = 0.0
     reach: float | None = None
 
 
@@ -81,7 +84,8 @@ RIGS = {
                          reach=LIT_REACH),
     "overhead": Rig(0.0, 72.0, up=(0.0, 0.0, -1.0), reach=LIT_REACH),
     "kick-cam": Rig(60.0, 15.0, ("pedals",), margin=0.12, side="open", lens=60.0, sees="pedals",
-                    turn=(-30.0, 180.0), tilt=(5.0, 60.0), back=(1.0, 1.3, 1.7, 2.2), step=(10.0, 5.0)),
+                    turn=(-30.0, 180.0), tilt=(5.0, 60.0), back=(1.0, 1.3, 1.7), step=(10.0, 5.0),
+                    open_frame=0.3),
     "hihat-close": Rig(40.0, 20.0, ("hihat", "hand.hihat"), margin=0.08, side="hihat"),
     "orbit": Rig(0.0, 15.0, reach=ORBIT_REACH),
     "handheld": Rig(22.0, 12.0, side="open", sees="face", turn=(10.0, 45.0), tilt=(6.0, 26.0),
@@ -198,6 +202,16 @@ class Framing:
         fov = self._widened(rig, lambda f: float(np.linalg.norm(np.subtract(*fit(f)))))
         return (back, *fit(fov), fov)
 
+    def _open(self, origin, target, up, fov: float, sight) -> float:
+        """The fraction of the picture (a 8 × 5 grid of its points) in which nothing of the kit or the
+        drummer stands between the camera and 90% of the target's depth."""
+        m = look_at_matrix(origin, target, up)
+        tx, ty = half_extents(fov, self.aspect)
+        x, y = np.meshgrid(np.linspace(0.06, 0.94, 8), np.linspace(0.1, 0.9, 5))
+        local = np.stack([(0.5 - x.ravel()) * 2 * tx, (0.5 - y.ravel()) * 2 * ty, np.ones(x.size)], axis=1)
+        depth = 0.9 * float(np.linalg.norm(target - origin))
+        return 1.0 - float(np.mean(sight.blocked(origin, origin + depth * local @ m[:3, :3].T, spare=0.0)))
+
     def _shows_keep_out(self, origin, target, up, fov: float) -> bool:
         """Whether any ``keep_out`` point lies in front of this camera and inside its picture."""
         if not len(self.keep_out):
@@ -233,6 +247,8 @@ class Framing:
                     if o[1] < 0.08 or not sight.clear_around(o, CAMERA_CLEARANCE):
                         continue
                     clear = 1.0 - float(np.mean(sight.blocked(o, seen)))
+                    if r.open_frame:
+                        clear += r.open_frame * self._open(o, target, np.array(r.up), fov, sight)
                     score = (clear - 0.2 * (abs(az - r.azimuth) + abs(el - r.elevation)) / 90.0
                              - 0.03 * (k - 1.0) - self._shows_keep_out(o, target, np.array(r.up), fov))
                     if score > best_score + 1e-9:
