@@ -153,8 +153,12 @@ class Framing:
         return math.degrees(2.0 * math.atan(math.tan(math.radians(lens) / 2.0) * self.aspect))
 
     def frames(self, rig: str) -> tuple[str, ...]:
-        """The Subject parts that ``rig`` keeps inside the frame."""
-        return tuple(self.subject.hihat_hand if n == "hand.hihat" else n for n in RIGS[rig].frames)
+        """The Subject parts that ``rig`` keeps inside the frame (a close-up of what the kit lacks, e.g. a
+        kick-cam without a kick pedal, frames what the wide shots do)."""
+        names = tuple(self.subject.hihat_hand if n == "hand.hihat" else n for n in RIGS[rig].frames)
+        if not any(len(self.subject.parts.get(n, ())) for n in names):
+            return WIDE
+        return names
 
     def placed(self, rig: str, own: bool = False) -> Placed:
         """The rig's camera before it moves; ``own``: with the config's position/target overrides."""
@@ -235,9 +239,10 @@ class Framing:
         """(direction to the camera, origin, target, fov): the rig's own view, or for a rig that ``sees``
         something the clearest of the views it may try."""
         r = RIGS[rig]
-        if r.sees is None:
+        seen = self.subject.sight_points(r.sees) if r.sees is not None else ()
+        if not len(seen):
             return self._fit(rig, pts, self.direction(rig), margin)
-        seen, sight = self.subject.sight_points(r.sees), self.subject.sightlines
+        sight = self.subject.sightlines
         best, best_score = None, -math.inf
         for az in np.arange(r.turn[0], r.turn[1] + 1e-9, r.step[0]):
             for el in np.arange(r.tilt[0], r.tilt[1] + 1e-9, r.step[1]):
