@@ -25,10 +25,12 @@ from threadpoolctl import threadpool_limits
 
 from mvrender.animation.clearance import clear_travel
 from mvrender.animation.events import DrumEvent
+from mvrender.animation.hands import SIMULTANEOUS_S
 from mvrender.animation.kinematics import forward_kinematics
 from mvrender.animation.kit import Kit
 from mvrender.animation.parts import (
     board_fraction,
+    cymbal_swing,
     hit_points_at,
     hit_sites,
     part_world,
@@ -37,7 +39,7 @@ from mvrender.animation.parts import (
     site_world,
     struck_parts,
 )
-from mvrender.animation.poses import PoseLibrary
+from mvrender.animation.poses import PoseLibrary, reach
 from mvrender.animation.secondary import beat_nod, head_follow
 from mvrender.animation.strokes import (
     ARM_SCRIPT,
@@ -158,14 +160,20 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
     played, hat = _Played.of(perf, kit), _HiHat.of(perf, kit, times)
     rest_parts = kit.rest_parts()
     # parts whose state the strokes depend on: hi-hat openness first (its foot), cymbals
-    moving = struck_parts(kit, rest_parts, times, played.times, played.velocity, played.piece,
+    swing = cymbal_swing(kit, played.times, played.velocity, played.piece)
+    moving = struck_parts(rest_parts, times, swing,
                           hat.opening(kit, hat.frames) if "hihat.top" in rest_parts else None)
     sites = hit_sites(kit)      # hit points riding on the moving parts, for the contact correction
+
+    def hit_at(event_type: str, t: np.ndarray) -> np.ndarray:
+        """(N, 3) world hit points of ``event_type`` at times (N,) s (at a hit: where the hands aim)."""
+        return hit_points_at(sites, rest_parts, event_type, lambda s: hat.opening(kit, hat.level(s)), swing,
+                             t)
     # (J, 3, T) degrees, frame-last so every write is contiguous; float32, the precision FK works in (the
     # tracks are sampled in float64 and rounded once, here)
     angles = np.empty((len(sk.names), 3, len(times)), dtype=np.float32)
     angles[:] = lib.base[:, :, None]
-    pedal_h = _limb_angles(angles, played, kit, lib, hat, rest_parts, sites, times)
+    pedal_h = _limb_angles(angles, played, kit, lib, hat, hit_at, times)
     _head_and_nod(angles, played, perf, lib, times)
     joint_world = forward_kinematics(sk.parents, sk.offsets, angles.transpose(2, 0, 1), dtype=np.float32)
     moving.update(pedal_parts(kit, rest_parts, pedal_h, hat.frac, len(times)))
@@ -177,9 +185,10 @@ def compute_motion(perf: Performance, kit: Kit, lib: PoseLibrary, times: np.ndar
 
 
 def _limb_angles(angles: np.ndarray, played: _Played, kit: Kit, lib: PoseLibrary, hat: _HiHat,
-                 rest_parts: dict[str, np.ndarray], sites: dict, times: np.ndarray) -> dict[str, np.ndarray]:
-    """Every limb chain's angles over the frames, written into ``angles`` (J, 3, T) degrees. Returns the
-    foot stroke level (T,) (0 pressed … 1 UP) of each pedal that a foot plays, by pedal name."""
+                 hit_at: Callable, times: np.ndarray) -> dict[str, np.ndarray]:
+    """Every limb chain's angles over the frames, written into ``angles`` (J, 3, T) degrees; the hands
+    strike the hit points where ``hit_at(type, times)`` has them at their events. Returns the foot
+    stroke level (T,) (0 pressed … 1 UP) of each pedal that a foot plays, by pedal name."""
     params = kit.params
     pedal_h: dict[str, np.ndarray] = {}
     for limb in ("L", "R", "LF", "RF"):
@@ -190,9 +199,7 @@ def _limb_angles(angles: np.ndarray, played: _Played, kit: Kit, lib: PoseLibrary
             types_here = played.types[idx]
             for t in np.unique(types_here):
                 of_type = types_here == t
-                at = hit_points_at(sites, rest_parts, t, lambda s: hat.opening(kit, hat.level(s)),
-                                   played.times[idx[of_type]])
-                offsets[of_type] = at - kit.hit_point(t)
+                offsets[of_type] = hit_at(t, played.times[idx[of_type]]) - kit.hit_point(t)
         strokes = _limb_strokes(lib, kit, limb, played.times[idx], played.types[idx], played.velocity[idx],
                                 offsets)
         idle = lib.idle[limb]
@@ -267,9 +274,9 @@ _ONE1 = np.ones((1, 3))
 
 def _limb_strokes(lib: PoseLibrary, kit: Kit, limb: str, times: np.ndarray, types: np.ndarray,
                   velocity: np.ndarray, offsets: np.ndarray) -> Strokes:
-    """The strokes of one limb's events (N,): the contact (DOWN) pose of each, moved by the pose's Jacobian
-    towards where its hit point has moved (``offsets`` (N, 3) metres), and UP − DOWN. Events whose type has
-    no pose for this limb are left out."""
+    """The strokes of one limb's events (N,): the contact (DOWN) pose of each, moved to reach where its hit
+    point has moved (``offsets`` (N, 3) metres; :func:`~mvrender.animation.poses.reach`), and UP − DOWN.
+    Events whose type has no pose for this limb are left out."""
     C = len(lib.chain_indices(limb))
     uniq, which = np.unique(types, return_inverse=True)
     known = np.array([(limb, t) in lib.down for t in uniq], dtype=bool)
@@ -287,7 +294,7 @@ def _limb_strokes(lib: PoseLibrary, kit: Kit, limb: str, times: np.ndarray, type
         el[of_type] = kit.events[t].el
         shift = of_type & moved
         if pose.jac_pinv is not None and shift.any():
-            down[shift] += (offsets[shift] @ pose.jac_pinv.T).reshape(-1, C, 3)
+            down[shift] = reach(lib, limb, pose, offsets[shift])
     return Strokes(times[keep], types[keep], velocity[keep].astype(np.float64), el, down, diff)
 
 
@@ -299,21 +306,39 @@ def _foot_ref(lib: PoseLibrary, limb: str, event_type: str):
     return down, lib.up[(limb, event_type)].angles - down
 
 
+def _foot_splashes(hat: list[tuple[DrumEvent, bool]]) -> np.ndarray:
+    """For the hi-hat events [(event, played by the hi-hat foot)]: (N,) bool, a pedal note and an open hit
+    at the same time (within SIMULTANEOUS_S), which the foot plays as a splash."""
+    t = np.array([e.time_s for e, _ in hat])
+    foot = np.array([by_foot for _, by_foot in hat], dtype=bool)
+    opens = np.array([not by_foot and e.type == "HIHATOPEN" for e, by_foot in hat], dtype=bool)
+    out = np.zeros(len(hat), dtype=bool)
+    for these, others in ((foot, opens), (opens, foot)):
+        if these.any() and others.any():
+            near = np.sort(t[others])
+            k = np.searchsorted(near, t[these])
+            gap = np.minimum(np.abs(near[np.minimum(k, len(near) - 1)] - t[these]),
+                             np.abs(near[np.maximum(k - 1, 0)] - t[these]))
+            out[these] = gap <= SIMULTANEOUS_S + 1e-12
+    return out
+
+
 def _foot_level_track(perf: Performance, kit: Kit, limb: str | None, frac: float):
     """The hi-hat foot's level h(t) (0 pressed … 1 UP): pedal strokes, open/closed states, CC4."""
     delta = kit.params.delta
     keys_t: list[float] = [-1.0]
     keys_v: list[float] = [0.0]
     hat_types = {t for t, e in kit.events.items() if kit.pieces[e.piece].kind == "hihat"}
+    hat = [(e, limb_of == limb) for e, limb_of in zip(perf.events, perf.limbs) if e.type in hat_types]
+    splash = _foot_splashes(hat)
     event_keys = []
-    for e, limb_of in zip(perf.events, perf.limbs):
-        if e.type not in hat_types:
-            continue
-        if limb_of == limb:  # a pedal stroke ("chick")
-            event_keys += [(e.time_s - delta, e.velocity01), (e.time_s, 0.0),
-                           (e.time_s + 0.5 * delta, 0.0)]
-        elif e.type == "HIHATOPEN":
-            event_keys += [(e.time_s - 0.04, 1.0), (e.time_s, 1.0), (e.time_s + 0.05, 1.0)]
+    for (e, by_foot), with_open in zip(hat, splash.tolist()):
+        if by_foot:  # a pedal stroke ("chick"); with an open hit at once, released at once (a foot splash)
+            event_keys += [(e.time_s - delta, e.velocity01), (e.time_s, 0.0)]
+            event_keys += [] if with_open else [(e.time_s + 0.5 * delta, 0.0)]
+        elif e.type == "HIHATOPEN":   # open at the hit, or just after a pedal note at the same time
+            event_keys += [] if with_open else [(e.time_s - 0.04, 1.0), (e.time_s, 1.0)]
+            event_keys += [(e.time_s + 0.05, 1.0)]
         else:
             event_keys += [(e.time_s - 0.03, 0.0), (e.time_s, 0.0), (e.time_s + 0.03, 0.0)]
     if len(perf.hihat_pedal):

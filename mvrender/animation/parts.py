@@ -25,7 +25,7 @@ from mvrender.animation.kit import (
     rigid,
 )
 from mvrender.animation.poses import FOOT_LIFT
-from mvrender.animation.secondary import cymbal_angles
+from mvrender.animation.secondary import cymbal_angles, struck_angles
 from mvrender.animation.skeleton import Skeleton
 
 
@@ -113,17 +113,33 @@ def hit_sites(kit: Kit) -> dict[str, tuple[str | None, np.ndarray]]:
     return out
 
 
-def struck_parts(kit: Kit, rest_parts: dict[str, np.ndarray], times: np.ndarray, ev_times: np.ndarray,
-                 ev_vel: np.ndarray, ev_piece: np.ndarray, hat_open: np.ndarray | None) -> dict[str, Linear]:
-    """The parts the hands move: every cymbal swinging after its events (``ev_*`` (N,): times s,
-    velocities 0..1, pieces), and the hi-hat top lifted by ``hat_open`` (T,) metres."""
+def cymbal_swing(kit: Kit, ev_times: np.ndarray, ev_vel: np.ndarray, ev_piece: np.ndarray):
+    """The swing of every cymbal after its events (``ev_*`` (N,), sorted by time: times s, velocities 0..1,
+    pieces): a function (part name ``cymbal.<piece>``, times (T,) s) → angles (T,) degrees about the
+    cymbal's local X (:func:`mvrender.animation.secondary.cymbal_angles`)."""
+    hits: dict[str, tuple] = {}
+
+    def angles(part: str, t: np.ndarray) -> np.ndarray:
+        if part not in hits:
+            piece = part.split(".", 1)[1]
+            sel = ev_piece == piece
+            eta, amax, beta = kit.cymbal_params(piece)
+            hits[part] = (ev_times[sel], ev_vel[sel], eta, amax, beta,
+                          struck_angles(ev_times[sel], ev_vel[sel], eta, amax, beta))
+        times, vel, eta, amax, beta, struck = hits[part]
+        return cymbal_angles(times, vel, t, eta, amax, beta, struck)
+
+    return angles
+
+
+def struck_parts(rest_parts: dict[str, np.ndarray], times: np.ndarray, swing,
+                 hat_open: np.ndarray | None) -> dict[str, Linear]:
+    """The parts the hands move: every cymbal swinging after its events (``swing``: :func:`cymbal_swing`),
+    and the hi-hat top lifted by ``hat_open`` (T,) metres."""
     moving: dict[str, Linear] = {}
     for name, m in rest_parts.items():
         if name.startswith("cymbal."):
-            piece = name.split(".", 1)[1]
-            sel = ev_piece == piece
-            eta, amax, beta = kit.cymbal_params(piece)
-            moving[name] = swung(m, cymbal_angles(ev_times[sel], ev_vel[sel], times, eta, amax, beta))
+            moving[name] = swung(m, swing(name, times))
         elif name == "hihat.top":
             moving[name] = lifted(m, hat_open)
     return moving
@@ -191,13 +207,18 @@ def site_world(kit: Kit, sk: Skeleton, joint_world: np.ndarray, moving: dict[str
 
 
 def hit_points_at(sites: dict[str, tuple[str | None, np.ndarray]], rest_parts: dict[str, np.ndarray],
-                  event_type: str, hat_open_at, t: np.ndarray) -> np.ndarray:
-    """(N, 3) world hit points of ``event_type`` at times ``t`` (N,) s, where they ride on the moving
-    parts: a cymbal's swing is 0 at its hits, the hi-hat top is lifted by ``hat_open_at(t)`` metres."""
+                  event_type: str, hat_open_at, swing, t: np.ndarray) -> np.ndarray:
+    """(N, 3) world hit points of ``event_type`` at times ``t`` (N,) s, float64, where they ride on the
+    moving parts: a cymbal swung by ``swing`` (:func:`cymbal_swing`; at a hit, as the hits before left
+    it), the hi-hat top lifted by ``hat_open_at(t)`` metres."""
     part, local = sites[event_type]
     if part is None:
         return np.repeat(local[None], len(t), axis=0)
+    m = rest_parts[part]
     if part == "hihat.top":
-        m = rest_parts[part]
         return transform_points(m, local)[None] + hat_open_at(t)[:, None] * m[:3, 1]
-    return np.repeat(transform_points(rest_parts[part], local)[None], len(t), axis=0)
+    rad = np.radians(swing(part, t))        # rest @ Rx(angle), as :func:`swung`
+    c, s = np.cos(rad), np.sin(rad)
+    x, y, z = local
+    turned = np.stack([np.full_like(c, x), c * y - s * z, s * y + c * z], axis=-1)
+    return turned @ m[:3, :3].T + m[:3, 3]

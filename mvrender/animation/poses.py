@@ -4,7 +4,7 @@ DOWN puts the effector (stick tip for a hand, ball of the foot for a foot) on th
 with a natural stick angle to the surface; UP raises the stick by the profile's stroke height, led by
 the wrist. Poses are angles of the limb's chain joints (degrees, the skeleton's convention).
 For each DOWN pose we also keep the pseudo-inverse of the effector Jacobian, so a hit point that has
-moved (a swinging cymbal, a half-open hi-hat) is reached by a first-order correction at run time.
+moved (a swinging cymbal, a half-open hi-hat) is reached at run time by a few Newton steps (:func:`reach`).
 """
 
 from __future__ import annotations
@@ -462,6 +462,58 @@ class Solver:
         cost = np.repeat(np.array([4.0, 1.5, 1.0, 0.7] if limb in ("L", "R") else [1.5, 1.0, 0.7]), 3)
         Winv = np.diag(1.0 / cost[: len(chain) * 3])
         return Winv @ J.T @ np.linalg.inv(J @ Winv @ J.T + 1e-9 * np.eye(3))
+
+
+REACH_STEPS = 8            # at most: Newton steps with a contact pose's effector Jacobian
+REACH_TOLERANCE = 1e-5     # metres: an effector this close to its target takes no further step
+
+
+def reach(lib: PoseLibrary, limb: str, pose: Pose, offsets: np.ndarray) -> np.ndarray:
+    """Chain angles (N, C, 3) degrees that put the limb's effector (stick tip, ball of the foot) ``offsets``
+    (N, 3) metres from where the contact pose ``pose`` puts it: where a hit point has moved (a swinging
+    cymbal, the hi-hat top). Newton steps with the pose's effector Jacobian (``jac_pinv``, weighted: the
+    wrist moves most, the clavicle least), each from where forward kinematics puts the effector, until it
+    is within REACH_TOLERANCE of its target (a first-order step alone misses a swing of a few centimetres
+    by millimetres). The rest of the body stays at the base pose, as in a Motion."""
+    chain = lib.chain_indices(limb)
+    n, C = len(offsets), len(chain)
+    effector = _effector_points(lib, limb)
+    jac = pose.jac_pinv.T                                          # (3, C·3)
+    target = effector(pose.angles[None])[0] + offsets
+    angles = pose.angles[None] + (offsets @ jac).reshape(n, C, 3)
+    best, best_miss = angles.copy(), np.full(n, np.inf)
+    for _ in range(REACH_STEPS):
+        miss = target - effector(angles)
+        dist = np.sqrt(np.einsum("ij,ij->i", miss, miss))
+        better = dist < best_miss
+        best[better], best_miss[better] = angles[better], dist[better]
+        go = better & (dist > REACH_TOLERANCE)       # (a step that made it worse ends that event's steps)
+        if not go.any():
+            break
+        angles[go] += (miss[go] @ jac).reshape(-1, C, 3)
+    return best
+
+
+def _effector_points(lib: PoseLibrary, limb: str):
+    """A function: the limb's chain angles (N, C, 3) degrees → its effector points (N, 3) world metres (the
+    stick tip, or the ball of the foot), the rest of the body at the base pose."""
+    sk = lib.skeleton
+    if limb in ("L", "R"):
+        arm, scratch = Solver(sk, lib.base)._arm_chain(limb), Scratch()
+
+        def tips(chain_angles: np.ndarray) -> np.ndarray:
+            half = np.ascontiguousarray(chain_angles.transpose(2, 1, 0)) * (math.pi / 360.0)
+            return arm.key_points(half, np.empty((3, 4, len(chain_angles))), scratch)[:, 3].T
+
+        return tips
+    toe, chain = sk.index(f"toe.{'L' if limb == 'LF' else 'R'}"), lib.chain_indices(limb)
+
+    def balls(chain_angles: np.ndarray) -> np.ndarray:
+        full = np.repeat(lib.base[None], len(chain_angles), axis=0)
+        full[:, chain] = chain_angles
+        return forward_kinematics(sk.parents, sk.offsets, full, joints=[toe])[:, 0, :3, 3]
+
+    return balls
 
 
 def _stick_direction(kit: Kit, event_type: str, shoulder: np.ndarray, extra_up: float = 0.0) -> np.ndarray:

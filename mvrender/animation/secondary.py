@@ -3,26 +3,51 @@ follow the feet in motion.py and parts.py)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from mvrender.animation.strokes import sample_smooth, scalar_track
 
 
-def cymbal_angles(hit_times: np.ndarray, velocities: np.ndarray, t: np.ndarray,
-                  eta: float, alpha_max_deg: float, beta: float) -> np.ndarray:
-    """Vibration angle(t) = η^(t−t₀) · α_max · vel · sin(β (t−t₀)) of the most recent hit
-    (fig. 9).
+def struck_angles(hit_times: np.ndarray, velocities: np.ndarray, eta: float, alpha_max_deg: float,
+                  beta: float) -> np.ndarray:
+    """The angle (N,) degrees a cymbal has when each of its hits (N,) s (sorted) strikes it: what the
+    vibrations of the hits before have left (0 for the first)."""
+    theta = np.zeros(len(hit_times))
+    prev_t, prev_theta, prev_amp = 0.0, 0.0, 0.0
+    for k, (t0, vel) in enumerate(zip(np.asarray(hit_times, dtype=float).tolist(),
+                                      np.asarray(velocities, dtype=float).tolist())):
+        if k:
+            dt = t0 - prev_t
+            prev_theta = eta**dt * (prev_theta * math.cos(beta * dt) + prev_amp * math.sin(beta * dt))
+            theta[k] = prev_theta
+        prev_t, prev_amp = t0, vel * alpha_max_deg
+    return theta
 
-    A new hit overrides what is left of the previous vibration. Degrees, (T,).
+
+def cymbal_angles(hit_times: np.ndarray, velocities: np.ndarray, t: np.ndarray, eta: float,
+                  alpha_max_deg: float, beta: float, struck: np.ndarray | None = None) -> np.ndarray:
+    """Vibration angle (T,) degrees at times ``t`` (T,) s, from the most recent hit t₀ (fig. 9):
+
+        angle(t) = η^(t−t₀) · (θ₀ cos(β (t−t₀)) + α_max · vel · sin(β (t−t₀)))
+
+    θ₀ is the angle the cymbal had when that hit struck it (``struck``: :func:`struck_angles`, computed
+    if None). A new hit overrides what is left of the previous vibration, as in the paper, but from where
+    that vibration has the cymbal: the angle never jumps (the paper's footnote 2), so a stick meets the
+    cymbal where it is, and a Motion sampled a hair before or after a hit sees the same cymbal.
     """
     t = np.asarray(t, dtype=np.float64)
     if len(hit_times) == 0:
         return np.zeros_like(t)
+    theta0 = struck_angles(hit_times, velocities, eta, alpha_max_deg, beta) if struck is None else struck
     k = np.searchsorted(hit_times, t, side="right") - 1
     valid = k >= 0
-    dt = np.where(valid, t - hit_times[np.maximum(k, 0)], 0.0)
-    amp = np.where(valid, velocities[np.maximum(k, 0)], 0.0) * alpha_max_deg
-    return np.where(valid, eta**dt * amp * np.sin(beta * dt), 0.0)
+    k = np.maximum(k, 0)
+    dt = np.where(valid, t - hit_times[k], 0.0)
+    amp = np.where(valid, velocities[k], 0.0) * alpha_max_deg
+    phase = beta * dt
+    return np.where(valid, eta**dt * (theta0[k] * np.cos(phase) + amp * np.sin(phase)), 0.0)
 
 
 def beat_nod(beats: np.ndarray, strengths: np.ndarray, t: np.ndarray, amplitude_deg: float = 7.0,

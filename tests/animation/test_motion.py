@@ -1,18 +1,23 @@
 """The Motion contract and contact accuracy: every played event, across the whole corpus."""
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mvrender.animation.kit import load_kit
+from mvrender.animation.midi import read_midi
 from mvrender.animation.perform import animate, frame_times, read_performance
 from mvrender.animation.pose_files import pose_library
 from mvrender.errors import MvrenderError
 
 CORPUS = Path(__file__).resolve().parents[1] / "data" / "corpus"   # vendored, with its licences
 FILES = sorted(CORPUS.glob("**/*.mid")) if CORPUS.exists() else []
-CONTACT_TOLERANCE = 5e-3   # metres (the product's promise; the goal is 2 mm)
+CONTACT_TOLERANCE = 2e-3   # metres: every played event, its effector to its hit point (DESIGN.md)
+TIME_JITTER = 1e-9         # seconds: event times as another program computes them, a hair off ours
+KITS = [("rock", "default"), ("jazz", "default"), ("metal", "default"), ("rock-lefty", "default"),
+        ("jazz", "jazz-traditional")]
 
 
 @pytest.fixture(scope="module")
@@ -32,14 +37,14 @@ def effector_site(event_type: str, limb: str) -> str:
     return f"beater.{side}" if event_type == "BASS" else f"foot.{side}"
 
 
-def contact_errors(motion) -> np.ndarray:
+def contact_errors(motion, sample: np.ndarray | None = None) -> np.ndarray:
+    """(N,) metres from each event's effector to its hit point, event i read at the Motion's sample
+    ``sample[i]`` (default: sample i)."""
     names = list(motion.site_names)
-    errs = []
-    for i, ev in enumerate(motion.events):
-        tip = motion.site_world[i, names.index(effector_site(ev["type"], ev["limb"]))]
-        hit = motion.site_world[i, names.index(f"hit.{ev['type']}")]
-        errs.append(np.linalg.norm(tip - hit))
-    return np.array(errs)
+    sample = np.arange(len(motion.events)) if sample is None else sample
+    effector = [names.index(effector_site(ev["type"], ev["limb"])) for ev in motion.events]
+    hit = [names.index(f"hit.{ev['type']}") for ev in motion.events]
+    return np.linalg.norm(motion.site_world[sample, effector] - motion.site_world[sample, hit], axis=1)
 
 
 def unplayable(kit, events, drop) -> bool:
@@ -60,19 +65,91 @@ def unplayable(kit, events, drop) -> bool:
 
 
 @pytest.mark.parametrize("path", FILES, ids=[p.name for p in FILES])
-def test_corpus_contacts(path, kit, lib):
+def test_corpus_plays_every_playable_note(path, kit):
     try:
         reading = read_performance(path, kit, "optimal")
     except MvrenderError as exc:
         assert "\n" not in str(exc) and path.name in str(exc)
         return
-    perf = reading.performance
-    assert len(perf.events) > 0
+    assert len(reading.performance.events) > 0
     assert not [d for d in reading.assignment.dropped if not unplayable(kit, reading.midi.events, d)]
-    times = np.array([e.time_s for e in perf.events])
-    motion = animate(reading, kit, times, lib)
-    errs = contact_errors(motion)
-    assert errs.max() < CONTACT_TOLERANCE, f"worst contact {errs.max() * 1000:.2f} mm"
+
+
+def sampled_at_events(tmp_path, path, kit_name, profile) -> tuple | None:
+    """``mvrender motion --times`` at every event time, and a hair (TIME_JITTER) before and after each
+    → (Motion, (3, N) sample of each event at its time − jitter, time, time + jitter); None for a file
+    that is refused (one line, exit 2)."""
+    from mvrender.animation.motion import Motion
+    from mvrender.cli import main
+
+    out, times_file = tmp_path / "m.npz", tmp_path / "times.txt"
+    kit = load_kit(kit_name)
+    try:      # the times of every note read (a few may not be played: more samples than events)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            events = read_midi(path, kit.note_map, td11_overrides=kit.td11).events
+    except MvrenderError:
+        return None
+    at = np.unique([e.time_s for e in events])
+    samples = np.stack([np.maximum(at - TIME_JITTER, 0.0), at, at + TIME_JITTER], axis=1)
+    np.savetxt(times_file, samples.ravel(), fmt="%.17g")        # (exact: %.17g gives the float back)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rc = main(["motion", str(path), "--kit", kit_name, "--profile", profile, "--times", str(times_file),
+                   "-o", str(out)])
+    assert rc == 0
+    motion = Motion.load(out)
+    k = np.searchsorted(at, motion.events["time_s"])
+    assert np.array_equal(at[k], motion.events["time_s"])
+    return motion, 3 * k + np.arange(3)[:, None]
+
+
+@pytest.mark.parametrize("kit_name, profile", KITS, ids=[f"{k}-{p}" for k, p in KITS])
+def test_every_event_is_reached_within_2_mm_on_every_kit(tmp_path, kit_name, profile):
+    """DESIGN.md: every played event, hands on swinging cymbals and the hi-hat, beaters and the hi-hat
+    foot included, is reached within 2 mm of its hit point, sampled at its time (--times); and so a hair
+    before and after it (nothing jumps at a hit: a cymbal still swinging from its last hit is struck
+    where it is)."""
+    worst = {}
+    for path in FILES:
+        sampled = sampled_at_events(tmp_path, path, kit_name, profile)
+        if sampled is None:
+            continue
+        motion, samples = sampled
+        errs = np.stack([contact_errors(motion, s) for s in samples])
+        i = int(errs.max(axis=0).argmax())
+        worst[path.name] = (float(errs.max()), str(motion.events[i]["type"]), str(motion.events[i]["limb"]),
+                            float(motion.events[i]["time_s"]))
+    assert len(worst) >= 20
+    bad = {name: w for name, w in worst.items() if w[0] > CONTACT_TOLERANCE}
+    assert not bad, f"worst contact (m, type, limb, time s) over {CONTACT_TOLERANCE * 1000:g} mm: {bad}"
+
+
+def test_foot_splash_presses_the_pedal_at_its_note(kit, lib, tmp_path):
+    """A hi-hat pedal note and an open hi-hat hit at the same time: the foot presses at the note (within
+    2 mm of the pedal) and lets the hat open for the hit right after; the stick meets the top there."""
+    import mido
+
+    mid = mido.MidiFile(ticks_per_beat=480)
+    tr = mido.MidiTrack()
+    mid.tracks.append(tr)
+    for k in range(8):     # pedal + open hat on every beat, a closed hat between
+        tr += [mido.Message("note_on", channel=9, note=44, velocity=90, time=0 if k == 0 else 240),
+               mido.Message("note_on", channel=9, note=46, velocity=100, time=0),
+               mido.Message("note_on", channel=9, note=42, velocity=80, time=240)]
+    p = tmp_path / "splash.mid"
+    mid.save(p)
+    reading = read_performance(p, kit)
+    pedal = np.array([e.time_s for e, limb in zip(reading.performance.events, reading.performance.limbs)
+                      if e.type == "HIHATPEDAL" and limb == "LF"])
+    assert len(pedal) == 8
+    events = reading.performance.events
+    m = animate(reading, kit, np.array([e.time_s for e in events]), lib)
+    errs = contact_errors(m)
+    assert errs.max() < CONTACT_TOLERANCE, errs.max()
+    assert len(m.events) == 24 and set(m.events["type"]) == {"HIHATPEDAL", "HIHATOPEN", "HIHATCLOSED"}
+    top_y = animate(reading, kit, np.concatenate([pedal, pedal + 0.05]), lib).part("hihat.top")[:, 1, 3]
+    assert np.all(top_y[8:] > top_y[:8] + 0.5 * kit.pieces["hihat"].open_gap)   # open after the press
 
 
 def test_motion_contract_shapes(kit, lib, tmp_path):

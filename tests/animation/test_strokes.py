@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mvrender.animation.secondary import beat_nod, cymbal_angles
+from mvrender.animation.secondary import beat_nod, cymbal_angles, struck_angles
 from mvrender.animation.strokes import ARM_SCRIPT, StrokeEvent, build_track
 
 C = 4
@@ -71,9 +71,17 @@ def test_cymbal_vibration_formula_and_override():
     ang = cymbal_angles(np.array([1.0]), np.array([0.5]), t, eta=0.1, alpha_max_deg=8.0, beta=12.0)
     expect = np.where(t >= 1.0, 0.1 ** (t - 1.0) * 8.0 * 0.5 * np.sin(12.0 * (t - 1.0)), 0.0)
     np.testing.assert_allclose(ang, expect, atol=1e-12)
-    two = cymbal_angles(np.array([1.0, 1.5]), np.array([1.0, 1.0]), np.array([1.5, 1.6]), 0.1, 8.0, 12.0)
-    assert two[0] == 0.0  # a new hit overrides the remaining vibration (fig. 9)
-    assert two[1] == pytest.approx(0.1 ** 0.1 * 8.0 * np.sin(1.2))
+    # a new hit overrides the remaining vibration (fig. 9), from where that has the cymbal: no jump
+    hits, vel = np.array([1.0, 1.5]), np.array([1.0, 0.5])
+    two = cymbal_angles(hits, vel, np.array([1.5 - 1e-9, 1.5, 1.5 + 1e-9, 1.6]), 0.1, 8.0, 12.0)
+    struck = 0.1 ** 0.5 * 8.0 * np.sin(6.0)                 # the first vibration, at the second hit
+    assert two[:3] == pytest.approx([struck] * 3, abs=1e-6)
+    assert two[3] == pytest.approx(0.1 ** 0.1 * (struck * np.cos(1.2) + 4.0 * np.sin(1.2)))
+    np.testing.assert_allclose(struck_angles(hits, vel, 0.1, 8.0, 12.0), [0.0, struck])
+    dense = np.linspace(0.0, 6.0, 600_001)                  # 10 µs apart: never a jump, over many hits
+    many = np.sort(np.random.default_rng(3).uniform(0.5, 5.0, 40))
+    ang = cymbal_angles(many, np.full(40, 1.0), dense, 0.03, 7.0, 17.0)
+    assert np.abs(np.diff(ang)).max() < (17.0 - np.log(0.03)) * 3 * 7.0 * 1e-5   # |angle'| <= that
 
 
 def test_nod_dips_on_beats():
