@@ -111,7 +111,7 @@ class Song:
         from mvrender.scene.framing import song_subject, subject_times
 
         times = subject_times(self.duration_s, [e.time_s for e in self.reading.performance.events])
-        return song_subject(self.kit, self.library.skeleton, self.motion(times))
+        return song_subject(self.kit, self.library.skeleton, self.motion(times), self.profile.spec.body.model)
 
     @property
     def duration_s(self) -> float:
