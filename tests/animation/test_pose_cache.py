@@ -1,5 +1,6 @@
 """Solved pose libraries of a user's kit: kept in the cache under the kit's content, never written over the
-shipped poses/; a piece out of reach is refused. Through the real CLI, with the cache in a temporary folder."""
+shipped poses/; a piece out of reach is refused. Through the real CLI, with the cache in a temporary
+folder."""
 
 import os
 import shutil
@@ -63,6 +64,7 @@ def test_a_piece_out_of_reach_is_refused_in_one_line(tmp_path):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
-    assert lines[0].startswith(f"mvrender: error: {kit}: pieces.snare.position: snare is out of reach: "), lines
+    prefix = f"mvrender: error: {kit}: pieces.snare.position: snare is out of reach: "
+    assert lines[0].startswith(prefix), lines
     assert "m from the" in lines[0] and "reaches" in lines[0]
     assert not (tmp_path / "m.npz").exists() and not (tmp_path / "cache").exists()
