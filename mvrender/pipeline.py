@@ -393,6 +393,7 @@ def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Pat
     stage_file = (Path(cfg.stage) if Path(cfg.stage).suffix == ".toml"
                   else data_dir("scenes") / f"{cfg.stage}.toml")
     poses_file = library_file(song.kit, song.profile)   # the file the library was loaded from or saved to
+    heads = [p for p in map(song.kit.front_head_path, song.kit.pieces) if p is not None]
     audio = req.audio
     return JobSpec(
         name=Path(req.midi).stem, output=output, work_dir=work_dir, frames=frames, force=req.force,
@@ -407,7 +408,9 @@ def _job_spec(req: Request, song: Song, cfg: Config, motion: Motion, output: Pat
                 # the output settings that change a frame's pixels (named only when on: older work dirs
                 # stay valid)
                 **({"alpha": "shadow catcher" if cfg.output.floor else "no floor"}
-                   if cfg.output.alpha else {})},
+                   if cfg.output.alpha else {}),
+                # the images a kit prints on its front heads (the kit file only names them)
+                **({"front_heads": text_hash(" ".join(map(file_hash, heads)))} if heads else {})},
         # the audio and the encoder settings do not change a frame: they are recorded, not compared
         recorded={"audio": (file_hash(audio) if audio is not None
                             else ("none" if req.no_audio else "synthesised")),

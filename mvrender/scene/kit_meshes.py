@@ -347,7 +347,7 @@ def _cymbal(acc: PartCollector, kit: Kit, name: str, pc: Piece, detail: float, f
     _cymbal_felt_stack(acc, name, kit.piece_world(name), D, detail, part, floor, pc.stand)
 
 
-GROOVED_SECTIONS = 192   # around a cymbal with lathe grooves (their highlight shows coarser facets)
+GROOVED_SECTIONS = 128   # around a cymbal with lathe grooves: 80 shows the per-face tangent as facets
 
 
 def _sections(material: str) -> int:

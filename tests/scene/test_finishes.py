@@ -111,6 +111,16 @@ def test_the_look_is_not_part_of_the_pose_librarys_key(tmp_path):
     assert len(keys) == 1
 
 
+def test_a_render_job_is_identified_by_its_front_head_images_too(tmp_path):
+    """A resumed job must not mix frames of two logos: the images are in the job's inputs."""
+    from mvrender.pipeline import Request, plan_render
+    from mvrender.video.jobs import file_hash, text_hash
+
+    plan = plan_render(Request(midi=DEMO_MID, kit="rock", output=tmp_path / "a.mp4", frames=(0, 1)))
+    assert plan.spec.inputs["front_heads"] == text_hash(file_hash(data_dir("kits") / "logo-rock.png"))
+    assert not list(tmp_path.iterdir())
+
+
 # ------------------------------------------------------------------------------------------ the scene
 def _materials(kit) -> dict[str, str]:
     return {p.name: p.material for p in kit_meshes(kit, detail=0.5)}
