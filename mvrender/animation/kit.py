@@ -448,8 +448,9 @@ def load_kit(name_or_path: str | Path) -> Kit:
         base_file = base_name if base_name.endswith(".toml") else f"{base_name}.toml"
         base_path = kit_file(path, base_file, "mirror_of", shipped=True)
         if not base_path.is_file():
-            raise KitError(f"no kit {base_name!r} beside this one or among mvrender's kits", path=path,
-                           field="mirror_of")
+            known = sorted(p.stem for p in data_dir("kits").glob("*.toml") if not p.stem.startswith("note"))
+            raise KitError(f"no such kit {base_name!r} beside this one (known kits: {', '.join(known)})",
+                           path=path, field="mirror_of")
         base = read_toml(base_path, KitError)
         if "mirror_of" in base:
             raise KitError("a mirrored kit cannot mirror another mirrored kit", path=path, field="mirror_of")
