@@ -136,7 +136,7 @@ PROFILE_MISTAKES = [
     ('[profile.body]\nheight = "tall"\n', r"profile\.body\.height: 'tall' is not a number"),
     ("[profile]\nbody = 5\n", r"profile\.body: 5 is not a table"),
     ("[profile]\nfoo = 1\n",
-     r"profile\.foo: unknown key \(allowed: body, description, elasticity, grip, hands, kit, params, "
+     r"profile\.foo: unknown key \(allowed: body, description, elasticity, grip, hands, kit, looks, params, "
      r"stroke_height\)"),
     ('[profile]\nhands = "best"\n',
      r"profile\.hands: 'best' is not allowed \(allowed: 'simple', 'pairwise' or 'optimal'\)"),
