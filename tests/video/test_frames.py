@@ -180,9 +180,13 @@ def test_motion_blur_samples_sub_frames_at_the_same_total_spp(song):
                                atol=1e-6)
     travel = np.linalg.norm(np.diff(exact.site("stick_tip.R"), axis=0), axis=1).sum()
     assert travel > 0.01         # centimetres within the shutter: the stick streaks
-    sharp = _renderer(song, "preview", ["render.motion_blur=0"], times=(t,))
-    a, b = blur.render_linear(0), sharp.render_linear(0)
-    assert abs(a.mean() - b.mean()) < 0.05 * b.mean()   # same light, only smeared
+    # same light, only smeared (64 spp: at 4 spp on 32x18 pixels the means differ by noise alone)
+    lit = ["render.spp=64", "render.denoise='off'"]
+    sharp = _renderer(song, "preview", ["render.motion_blur=0", *lit], times=(t,))
+    smeared = _renderer(song, "preview", ["render.motion_blur=0.5", "render.motion_samples=4", *lit],
+                        times=(t,))
+    a, b = smeared.render_linear(0), sharp.render_linear(0)
+    assert abs(a.mean() - b.mean()) < 0.05 * b.mean()
     # without the Performance, sub-frames interpolate the Motion's own frames (slerp)
     grid = np.array([t - 1 / 24, t, t + 1 / 24])
     interp = _renderer(song, "preview", ["render.motion_blur=0.5", "render.motion_samples=4"], times=grid,
