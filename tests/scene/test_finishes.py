@@ -176,7 +176,9 @@ def test_the_generated_bsdfs_differ_as_the_finishes_do():
 
 def test_the_textures_are_made_in_the_cache_and_load_in_mitsuba(tmp_path):
     mi = pytest.importorskip("mitsuba")
-    mi.set_variant("scalar_rgb")
+    from mvrender.variant import choose_variant
+
+    choose_variant(None)   # the variant renders use (a scalar one left set would break later tests)
     before = set(REPO.rglob("*.png"))
     names = {m for m in _materials(load_kit("jazz")).values() if m not in dict.keys(MATERIALS)}
     assert any(n.startswith("head.logo.") for n in names)
