@@ -34,11 +34,13 @@ def test_motion_fps_is_bounded_like_render(capsys, tmp_path, fps):
 
 
 def test_motion_times_that_would_not_fit_in_memory_are_refused_before_computing(capsys, tmp_path):
+    from mvrender.pipeline import MOTION_BYTES_PER_SAMPLE, _available_memory
+
+    n = int(_available_memory() / MOTION_BYTES_PER_SAMPLE) + 1   # twice the limit: half the memory
     times = tmp_path / "t.txt"
-    times.write_text("1.0\n" * 3_000_000)
-    line = _fails(capsys, "motion", DEMO_MID, "--times", times, "-o", tmp_path / "m.npz", needle=str(times))
-    if "would need" not in line:   # a machine with more than ~24 GiB free: the file is fine, as it should be
-        pytest.skip(line)
+    times.write_text("1.0\n" * n)
+    _fails(capsys, "motion", DEMO_MID, "--times", times, "-o", tmp_path / "m.npz",
+           needle=f"{times}: {n:,} samples would need about")
 
 
 def test_motion_output_must_be_npz(capsys, tmp_path):
