@@ -79,6 +79,10 @@ JOINT_CUBES = {
     "elbow.{s}": "joint-{m}-elbow", "wrist.{s}": "joint-{m}-hand", "hip.{s}": "joint-{m}-upper-leg",
     "knee.{s}": "joint-{m}-knee", "ankle.{s}": "joint-{m}-ankle", "toe.{s}": "joint-{m}-foot-1",
 }
+# metres the torso is moved back onto the spine: MakeHuman's spine runs 5 cm inside the back, the belly
+# 18 cm in front of it; the IK keeps the hands out of capsules round the skeleton's spine
+# (animation/obstacles.py), so the belly comes back a little, the neck and shoulders half as much
+TORSO_BACK = {"pelvis": 0.025, "spine": 0.025, "chest": 0.025, "neck": 0.0125, "clavicle.{s}": 0.0125}
 SPINE_CUBES = ("joint-pelvis", "joint-spine-4", "joint-spine-3", "joint-spine-2", "joint-spine-1",
                "joint-neck")
 
@@ -236,6 +240,8 @@ class Fit:
             A[:3, :3] = RS
             A[:3, 3] = self.P[j] - RS @ self.mh[j]
             out[j] = A
+        for j, back in sided(TORSO_BACK).items():
+            out[j][2, 3] += back
         return out
 
 

@@ -21,6 +21,12 @@ NEAR_BLOCK = 1024           # points per matrix product in Obstacles.near: produ
                             # BLAS thread, far cheaper than waking a thread pool (on a busy machine above all)
 SHELL_LIPSCHITZ = 1.5       # metres a shell's distance may change per metre the point moves
                             # (Obstacles.lipschitz)
+# the body's proxies, metres for the reference body (scaled with the thigh), fitted to the human drummer
+# (scene/human.py), whose belly lies in front of the spine and whose thighs are thicker than the mannequin's
+TORSO_RADIUS = 0.12         # two capsules from the pelvis to below the neck ...
+TORSO_FORWARD = (0.04, 0.10)   # ... in front of the spine, at the pelvis and below the neck (the chest)
+TORSO_HALF_WIDTH = 0.035    # ... one each side of the middle
+THIGH_RADIUS = 0.095        # a capsule from each hip to its knee
 
 
 class Scratch:
@@ -49,7 +55,7 @@ class Obstacles:
     """Solid proxies of the kit and the body for the IK (and the checks) to keep out of.
 
     Drums are solid cylinders below their head plus a hoop ring above it; cymbals are thin shells that
-    follow the real lathe profile (``cymbal_top``); stands, the torso and the thighs are capsules.
+    follow the real lathe profile (``cymbal_top``); stands, the torso (two) and the thighs are capsules.
     Each carries the kit piece it belongs to ("" for the body). Signed distances are vectorised.
     """
 
@@ -234,9 +240,14 @@ def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
     world = forward_kinematics(skeleton.parents, skeleton.offsets, base[None])[0]
     at = lambda j: world[skeleton.index(j), :3, 3]  # noqa: E731
     k = skeleton.proportions.thigh / 0.45
-    cap.append((at("pelvis"), at("neck") - np.array([0, 0.05, 0]), 0.12 * k, ""))
+    spine = world[skeleton.index("spine"), :3, :3]
+    low, high = (k * f * -spine[:, 2] for f in TORSO_FORWARD)
+    for across in (-TORSO_HALF_WIDTH, TORSO_HALF_WIDTH):   # the torso: in front of the spine, wider than deep
+        aside = k * across * spine[:, 0]
+        cap.append((at("pelvis") + low + aside, at("neck") - np.array([0, 0.05, 0]) + high + aside,
+                    TORSO_RADIUS * k, ""))
     for side in ("L", "R"):
-        cap.append((at(f"hip.{side}"), at(f"knee.{side}"), 0.085 * k, ""))
+        cap.append((at(f"hip.{side}"), at(f"knee.{side}"), THIGH_RADIUS * k, ""))
     col = lambda rows, i: np.array([r[i] for r in rows], dtype=np.float64)  # noqa: E731
     return Obstacles(col(cyl, 0), col(cyl, 1), col(cyl, 2), col(cyl, 3), col(cyl, 4),
                      tuple(r[5] for r in cyl),

@@ -38,7 +38,7 @@ from mvrender.errors import KitError
 from mvrender.fsio import write_text_atomic
 from mvrender.resources import cache_dir, data_dir, is_writable
 
-SOLVER_VERSION = "4"
+SOLVER_VERSION = "5"
 LIMBS = ("L", "R", "LF", "RF")
 
 

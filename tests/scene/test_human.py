@@ -224,6 +224,24 @@ def test_each_grip_closes_the_hand_around_its_stick():
             assert np.sum(on_stick & (radial < 0.0072 - 0.0035)) == 0, (grips, side)  # skin presses, no more
 
 
+@pytest.mark.parametrize("kit, profile", [("rock", "default"), ("jazz", "jazz-traditional")])
+def test_no_stick_or_forearm_passes_through_the_human_body(kit, profile):
+    """The IK's body proxies hold the rendered body: in no DOWN or UP pose does a stick or a forearm (its
+    wrist half; the elbow may rest against the flank) go more than 3 mm into the belly or a thigh."""
+    from mvrender.scene.collisions import PoseChecker
+
+    prof = load_profile(profile)
+    played = prof.apply(load_kit(kit))
+    lib = pose_library(played, prof)
+    checker = PoseChecker(played, lib, body="human")
+    through = {}
+    for table, poses in (("down", lib.down), ("up", lib.up)):
+        for limb, event_type in poses:
+            if limb in ("L", "R"):
+                through[(table, limb, event_type)] = checker.through_body(limb, event_type, table)
+    assert not {k: v for k, v in through.items() if v}
+
+
 # ---------------------------------------------------------------- looks
 
 def test_the_looks_colour_their_regions():
