@@ -19,7 +19,7 @@ from typing import Any, Literal
 import pydantic
 
 from mvrender.errors import ConfigError
-from mvrender.resources import data_dir
+from mvrender.resources import named_file
 from mvrender.tomlio import Frozen, read_toml, validate
 
 Vec3 = tuple[float, float, float]
@@ -257,11 +257,7 @@ def config_path(name_or_path: str | Path, relative_to: Path | None = None) -> Pa
         if relative_to is not None and not path.is_absolute() and not path.exists():
             path = relative_to / path
         return path
-    path = data_dir("configs") / f"{name_or_path}.toml"
-    if not path.exists():
-        known = sorted(p.stem for p in data_dir("configs").glob("*.toml"))
-        raise ConfigError(f"no such config preset (known: {', '.join(known)})", path=path)
-    return path
+    return named_file("configs", str(name_or_path), "config preset", ConfigError)
 
 
 def _merge(base: dict, top: dict) -> dict:

@@ -64,3 +64,12 @@ def generated_dir(name: str) -> Path:
     if shipped is not None and is_writable(shipped):
         return shipped
     return cache_dir() / name
+
+
+def named_file(folder: str, name: str, what: str, error) -> Path:
+    """``<data folder>/<name>.toml``, or ``error`` ("no such <what> (known: …)") naming the shipped ones."""
+    path = data_dir(folder) / f"{name}.toml"
+    if not path.exists():
+        known = sorted(p.stem for p in data_dir(folder).glob("*.toml"))
+        raise error(f"no such {what} (known: {', '.join(known)})", path=path)
+    return path

@@ -10,7 +10,7 @@ import pydantic
 import trimesh
 
 from mvrender.errors import SceneError
-from mvrender.resources import data_dir
+from mvrender.resources import named_file
 from mvrender.tomlio import Frozen, load_model
 
 Vec3 = tuple[float, float, float]
@@ -96,11 +96,7 @@ def stage_path(name_or_path: str | Path) -> Path:
     path = Path(name_or_path)
     if path.suffix == ".toml":
         return path
-    path = data_dir("scenes") / f"{name_or_path}.toml"
-    if not path.exists():
-        known = sorted(p.stem for p in data_dir("scenes").glob("*.toml"))
-        raise SceneError(f"no such stage (known: {', '.join(known)})", path=path)
-    return path
+    return named_file("scenes", str(name_or_path), "stage", SceneError)
 
 
 def load_stage(name_or_path: str | Path) -> Stage:
