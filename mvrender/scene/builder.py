@@ -123,11 +123,11 @@ def mitsuba_mesh(name: str, vertices: np.ndarray, normals: np.ndarray, faces: np
     mesh = mi.Mesh(name, len(vertices), len(faces), props=props, has_vertex_normals=True,
                    has_vertex_texcoords=uv is not None)
     params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(np.ascontiguousarray(vertices, dtype=np.float32).ravel())
-    params["vertex_normals"] = mi.Float(np.ascontiguousarray(normals, dtype=np.float32).ravel())
-    params["faces"] = mi.UInt32(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
-    if uv is not None:
-        params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(uv, dtype=np.float32).ravel())
+    arrays = {"vertex_positions": vertices, "vertex_normals": normals, "vertex_texcoords": uv}
+    for key, arr in arrays.items():
+        if arr is not None:   # the buffer's own type: mi.Float is a scalar in scalar_rgb, an array otherwise
+            params[key] = type(params[key])(np.ascontiguousarray(arr, dtype=np.float32).ravel())
+    params["faces"] = type(params["faces"])(np.ascontiguousarray(faces, dtype=np.uint32).ravel())
     params.update()
     return mesh
 

@@ -69,6 +69,8 @@ class SceneUpdater:
         self.groups = list(groups)
         self._camera_key = "camera.to_world"
         self._scalar = mi.variant().startswith("scalar")
+        # a flat float buffer: mi.Float is one number in scalar_rgb, where buffers are ArrayXf
+        self._buffer = mi.Float if not self._scalar else dr.scalar.ArrayXf
         self._last: dict[str, object] = {}
 
     def apply(self, posed: dict[str, tuple[np.ndarray, np.ndarray]], camera: np.ndarray | None,
@@ -78,9 +80,10 @@ class SceneUpdater:
         metres (thin lens only); lights: {emitter id: (rgb intensity, sampling weight)}."""
         mi = self.mi
         p = self.params
+        buffer = self._buffer
         for name, (v, n) in posed.items():
-            p[f"{name}.vertex_positions"] = mi.Float(v.ravel())
-            p[f"{name}.vertex_normals"] = mi.Float(n.ravel())
+            p[f"{name}.vertex_positions"] = buffer(v.ravel())
+            p[f"{name}.vertex_normals"] = buffer(n.ravel())
         if camera is not None:
             p[self._camera_key] = mi.Transform4f(camera.astype(np.float64).tolist()) if \
                 not self._scalar else mi.ScalarTransform4f(camera.tolist())

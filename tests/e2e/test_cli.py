@@ -1,6 +1,7 @@
 """The user's commands, run as a user runs them: real renders, real encodes, real errors."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -143,3 +144,25 @@ def test_check_json_and_motion_times(tmp_path):
     z = np.load(out)
     np.testing.assert_allclose(z["frame_times"], [0.5, 1.25, 3.0])
     assert z["joint_world"].shape[0] == 3
+
+
+@pytest.mark.slow
+def test_still_renders_in_the_scalar_variant_without_llvm(tmp_path):
+    """Where drjit's LLVM backend cannot start, mvrender falls back to scalar_rgb: the same still, with a
+    warning (its buffers are other types, so every vertex write must use the variant's own)."""
+    from PIL import Image
+
+    env = {**os.environ, "MVRENDER_VARIANT": "scalar_rgb"}
+    args = [sys.executable, "-m", "mvrender", "still", str(DEMO_MID), "--time", "3", *TINY[:6]]
+    scalar = subprocess.run([*args, "-o", str(tmp_path / "s.png")], capture_output=True, text=True,
+                            cwd=REPO, timeout=600, env=env)
+    assert scalar.returncode == 0, scalar.stderr
+    assert "scalar_rgb" in scalar.stderr
+    r = mvrender("still", DEMO_MID, "--time", "3", *TINY[:6], "-o", tmp_path / "l.png")
+    assert r.returncode == 0, r.stderr
+    a = np.asarray(Image.open(tmp_path / "s.png"), dtype=float)
+    b = np.asarray(Image.open(tmp_path / "l.png"), dtype=float)
+    assert a.shape == b.shape == (36, 64, 3)
+    # 2 spp each: per-pixel noise differs, the picture (where the kit and drummer are) does not
+    assert abs(a.mean() - b.mean()) < 0.05 * b.mean()
+    assert np.abs(a - b).mean() < 16
