@@ -16,8 +16,9 @@ with the first offsets). Everything else that is malformed (no MThd, a cut heade
 byte, a data byte with no running status, a bad SMPTE frame rate) raises MidiError with one line naming
 the file. Running status survives meta, sysex and system events, as in most players.
 
-Drum parts: channel 10, the channels a GS drum-part or XG part-mode SysEx makes drum parts, and XG drum
-voices (bank select MSB 127); or the channels asked for, merged into one part.
+Drum parts: channel 10, the channels a GS drum-part or XG part-mode SysEx makes drum parts, XG drum
+voices (bank select MSB 127) and GM2 rhythm channels (MSB 120); or the channels asked for, merged into one
+part.
 """
 
 from __future__ import annotations
@@ -717,20 +718,23 @@ def _merged(tracks: list[_Track], attr: str):
     return sorted(e for t in tracks for e in getattr(t, attr))
 
 
-XG_DRUM_BANK = 127      # bank select MSB of the XG drum voices (in GS mode: the MT-32 sound set)
+# bank select MSBs that make a channel a drum part: 127, the XG drum voices (in GS mode: the MT-32 sound set),
+# and 120, GM2's rhythm channel bank (a GS variation tone in GS mode)
+DRUM_BANKS = (120, 127)
 
 
 def _drum_switches(context: list[_Track]) -> dict[int, tuple[list, list]]:
     """Where channels become drum parts or stop being one, from the ``context`` tracks' messages in key
     order: per 0-based channel that ever changes, (keys, is_drum from that key on), starting at
     ((-1,), its default). Channel 10 is a drum part to begin with. A GS drum-part or XG part-mode SysEx
-    sets a part; an XG drum voice (bank select MSB 127, except in GS mode) makes its channel one until
-    another bank is selected there; a GS reset, XG or GM System On sets every channel back."""
+    sets a part; an XG drum voice or a GM2 rhythm bank (bank select MSB 127 or 120, except in GS mode)
+    makes its channel one until another bank is selected there; a GS reset, XG or GM System On sets every
+    channel back."""
     merged = sorted([(key, 0, ch, drum) for key, ch, drum in _merged(context, "drum_parts")]
                     + [(key, 1, None, mode) for key, mode in _merged(context, "resets")]
                     + [((t, i, n), 2, ch, msb) for t, i, n, ch, msb in _merged(context, "bank").tolist()])
     drum = [c == GM_DRUM_CHANNEL for c in range(16)]
-    by_bank = [False] * 16                  # made a drum part by an XG bank select
+    by_bank = [False] * 16                  # made a drum part by a bank select
     gs_mode = False
     out: dict[int, tuple[list, list]] = {}
 
@@ -750,10 +754,10 @@ def _drum_switches(context: list[_Track]) -> dict[int, tuple[list, list]]:
             for c in range(16):
                 by_bank[c] = False
                 switch(key, c, c == GM_DRUM_CHANNEL)
-        elif value == XG_DRUM_BANK and not gs_mode and not drum[ch]:
+        elif value in DRUM_BANKS and not gs_mode and not drum[ch]:
             by_bank[ch] = True
             switch(key, ch, True)
-        elif value != XG_DRUM_BANK and by_bank[ch]:
+        elif value not in DRUM_BANKS and by_bank[ch]:
             by_bank[ch] = False
             switch(key, ch, ch == GM_DRUM_CHANNEL)
     return out

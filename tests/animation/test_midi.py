@@ -182,6 +182,17 @@ def test_xg_drum_voices_make_drum_parts(tmp_path):
     assert [e.note for e in read(save(tmp_path, track, smf_type=0), drum_channel=11).events] == [38, 42]
 
 
+def test_gm2_rhythm_bank_makes_a_drum_part(tmp_path):
+    # GM2: bank select MSB 120 makes a channel a rhythm channel (not in GS mode, where it is a variation)
+    gm2_on = mido.Message("sysex", data=[0x7E, 0x7F, 0x09, 0x03])
+    gs_reset = mido.Message("sysex", data=[0x41, 0x10, 0x42, 0x12, 0x40, 0x00, 0x7F, 0x00, 0x41])
+    track = [gm2_on, bank(120, 1), on(38, 0, ch=1), bank(121, 1, t=10), on(40, 10, ch=1),
+             gs_reset, bank(120, 2), on(42, 10, ch=2)]
+    r = read(save(tmp_path, track, smf_type=0))
+    assert [(e.note, e.source) for e in r.events] == [(38, "track 0 ch 2")]
+    assert r.drum_channels == (2,)       # the channels whose notes were read
+
+
 def test_xg_part_mode_and_resets(tmp_path):
     gs_reset = mido.Message("sysex", data=[0x41, 0x10, 0x42, 0x12, 0x40, 0x00, 0x7F, 0x00, 0x41])
     xg_on = xg(0x00, 0x00, 0x7E, 0x00)
