@@ -5,22 +5,34 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 LLVM_STAMP := $(VENV)/.llvm
+BLENDER_STAMP := $(VENV)/.blender
+VALIDATOR_STAMP := $(VENV)/.gltf-validator
 
 .PHONY: setup demo test test-fast lint golden clean
 
-setup: $(STAMP) $(LLVM_STAMP)
+setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP)
 
 $(VENV)/bin/python:
 	python3 -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
 
 $(STAMP): pyproject.toml | $(VENV)/bin/python
-	$(VENV)/bin/pip install -q -e '.[test,ray]'
+	$(VENV)/bin/pip install -q -e '.[test,ray,export]'
 	touch $@
 
 # drjit's LLVM backend needs libLLVM >= 16 (Debian 12 ships 15): install libllvm19 when missing.
 $(LLVM_STAMP): | $(VENV)/bin/python
 	@bash .ci/ensure-llvm
+	touch $@
+
+# The export tests' real clients: Blender (bpy, in a venv of its own: it pins numpy < 2) and the Khronos
+# glTF validator (npm).
+$(BLENDER_STAMP): .ci/ensure-blender | $(VENV)/bin/python
+	@bash .ci/ensure-blender $(VENV)/blender
+	touch $@
+
+$(VALIDATOR_STAMP): .ci/ensure-gltf-validator | $(VENV)/bin/python
+	@bash .ci/ensure-gltf-validator $(VENV)/gltf-validator
 	touch $@
 
 demo: setup

@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"mvrender {__import__('mvrender').__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     for add in (_render_parser, _motion_parser, _check_parser, _still_parser, _compare_parser, _demo_parser,
-                _poses_parser):
+                _poses_parser, _export_parser):
         add(sub)
     return ap
 
@@ -121,6 +121,18 @@ def _still_parser(sub) -> None:
     s.add_argument("--json", action="store_true",
                    help="also print what the frame shows as JSON: the camera, the image boxes of head, "
                         "hands and kit, head_visible")
+
+
+def _export_parser(sub) -> None:
+    e = sub.add_parser("export", help="the performance as glTF (.glb/.gltf), BVH or USD, for Blender & co.")
+    _common_midi(e)
+    e.add_argument("-o", "--output", type=Path, required=True,
+                   help=".glb/.gltf (scene + animation), .bvh (skeleton only), .usd/.usda/.usdc")
+    e.add_argument("--fps", type=float, default=60.0, help="frames per second of the animation (default 60)")
+    _config_args(e, "render preset whose camera, stage and detail are exported (default preview)")
+    e.add_argument("--audio", type=Path, default=None,
+                   help="the song's audio, copied beside the export (default: the synthesised drums, .wav)")
+    e.add_argument("--no-audio", action="store_true", help="write no audio beside the export")
 
 
 def _compare_parser(sub) -> None:
@@ -297,6 +309,15 @@ def cmd_poses(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from mvrender import pipeline
+
+    res = pipeline.export(request(args), fps=args.fps)
+    audio = f", audio {res.audio}" if res.audio is not None else ""
+    print(f"wrote {res.output}: {res.frames} frames at {res.fps:g} fps ({res.keys} keys){audio}")
+    return 0
+
+
 def cmd_compare(args) -> int:
     from mvrender.video.compare import compare_files
 
@@ -321,4 +342,5 @@ COMMANDS = {
     "still": cmd_still,
     "demo": cmd_demo,
     "poses": cmd_poses,
+    "export": cmd_export,
 }

@@ -444,6 +444,112 @@ def synthesised_audio(song: Song, path: Path, duration_s: float) -> Path:
     return path
 
 
+# -- exports -----------------------------------------------------------------------------------------------
+EXPORT_FORMATS = {".glb": "gltf", ".gltf": "gltf", ".bvh": "bvh", ".usd": "usd", ".usda": "usd",
+                  ".usdc": "usd"}
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    output: Path
+    audio: Path | None          # the song's audio written beside it (None with no_audio)
+    frames: int
+    keys: int                   # key times per animated node (frames and events)
+    fps: float
+
+
+def export(req: Request, fps: float = 60.0) -> ExportResult:
+    """The performance as a file for other tools (``req.output``: .glb/.gltf, .bvh, .usd/.usda/.usdc),
+    ``fps`` frames a second over the render's length (the audio's, or the part plus a ring-out), keyed
+    at every frame and every event; the audio beside it (the user's copied, or the synthesised drums as
+    .wav). Every input is checked before anything is written; both files appear whole or not at all."""
+    from mvrender.animation.perform import frame_times
+    from mvrender.export.scene_data import gather, sample_times
+    from mvrender.scene.stage import load_stage
+
+    output = _export_output(req, fps)
+    cfg = config_of(req)
+    load_stage(cfg.stage)
+    song = read_song(req)
+    duration = _video_duration(req, song)
+    check_writable(output, output.parent)
+    frames = frame_times(duration, fps)
+    check_motion_memory(len(frames) + len(song.reading.performance.events), field="--fps")
+    fmt = EXPORT_FORMATS[output.suffix.lower()]
+    if fmt == "bvh":
+        from mvrender.export.bvh import write_bvh
+
+        keys = len(frames)
+        motion = song.motion(frames)
+
+        def write(path: Path) -> Path:
+            return write_bvh(song.library.skeleton, motion, fps, path)
+    else:
+        played = np.array([e.time_s for e in song.reading.performance.events], dtype=np.float64)
+        times = sample_times(frames, played[played < duration])
+        motion = song.motion(times)
+        scene = gather(scene_plan(song, cfg, motion.events), motion, fps, duration)
+        keys = len(times)
+        write = _scene_writer(fmt, scene, _audio_beside(req, output).name if not req.no_audio else None)
+    audio = _write_beside(req, song, output, duration, write)
+    return ExportResult(output, audio, len(frames), keys, float(fps))
+
+
+def _export_output(req: Request, fps: float) -> Path:
+    if req.output is None:
+        raise MvrenderError("an export needs an output file", field="-o")
+    output = Path(req.output)
+    if output.suffix.lower() not in EXPORT_FORMATS:
+        raise MvrenderError(f"exports are written as {', '.join(EXPORT_FORMATS)}, got "
+                            f"{output.suffix or 'no suffix'}", path=output, field="-o")
+    if not np.isfinite(fps) or not 1.0 <= fps <= MAX_FPS:
+        raise MvrenderError(f"{fps:g} is out of range 1..{MAX_FPS:g} frames per second", field="--fps")
+    if output.is_dir():
+        raise MvrenderError("is a folder, not a file", path=output, field="-o")
+    return output
+
+
+def _scene_writer(fmt: str, scene, audio_name: str | None):
+    """``write(path)`` for a glTF or USD file of ``scene``; USD names the audio beside it."""
+    if fmt == "gltf":
+        from mvrender.export.gltf import write_gltf
+
+        return lambda path: write_gltf(scene, path)
+    from mvrender.export.usd import check_usd, write_usd
+
+    check_usd()
+    return lambda path: write_usd(scene, path, audio_name)
+
+
+def _audio_beside(req: Request, output: Path) -> Path:
+    """Where an export's audio goes: the output's name with the audio's suffix (.wav when synthesised)."""
+    audio = output.with_suffix(Path(req.audio).suffix.lower() if req.audio is not None else ".wav")
+    return audio if audio != output else output.with_name(f"{output.stem}.audio{audio.suffix}")
+
+
+def _write_beside(req: Request, song: Song, output: Path, duration_s: float, write) -> Path | None:
+    """Write the export (``write(path)``) and the audio beside it (``output``'s name with the audio's
+    suffix): each to a temp file first, both renamed only when both are complete."""
+    import shutil
+
+    from mvrender.fsio import atomic_path
+
+    if req.no_audio:
+        write(output)
+        return None
+    audio = _audio_beside(req, output)
+    if req.audio is not None and Path(req.audio).resolve() == audio.resolve():
+        write(output)                           # the audio is already where it goes
+        return audio
+    with atomic_path(audio) as tmp_audio:
+        if req.audio is None:
+            synthesised_audio(song, tmp_audio, duration_s)
+        else:
+            shutil.copyfile(req.audio, tmp_audio)
+        write(output)
+    return audio
+
+
 # -- what was read ---------------------------------------------------------------------------------------
 def check_report(song: Song) -> dict:
     """``mvrender check``: tempo, meter, events per type and limb, drops, warnings."""

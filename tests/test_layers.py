@@ -56,3 +56,10 @@ def test_video_takes_only_the_motion_and_the_song_grid_from_animation(path):
 def test_no_module_finds_its_data_by_walking_up_from_its_own_file():
     offenders = [p.relative_to(PACKAGE) for p in PACKAGE.rglob("*.py") if "__file__" in p.read_text()]
     assert not offenders, f"use mvrender.resources.data_dir: {offenders}"
+
+
+@pytest.mark.parametrize("path", _modules("export"), ids=lambda p: p.name)
+def test_export_reads_the_scene_never_video_the_pipeline_or_the_cli(path):
+    bad = [m for m, _ in _imports(path)
+           if m.startswith(("mvrender.video", "mvrender.pipeline", "mvrender.cli", "mvrender.studio"))]
+    assert not bad, f"{path.name} imports {bad}"
