@@ -124,14 +124,10 @@ class Subject:
 
 @functools.lru_cache(maxsize=8)
 def _head_of(skeleton: Skeleton, body: str) -> Head:
-    head = skeleton.index("head")
     if body == "human":
         from mvrender.scene.human import HumanBody
 
-        human = HumanBody(skeleton, detail=0.3)
-        weight = np.sum(human.weights * (human.bone_joint[human.bones] == head), axis=1)
-        inverse = np.linalg.inv(human.bind_world[head])
-        v = human.rest_vertices[weight > 0.5].astype(np.float64) @ inverse[:3, :3].T + inverse[:3, 3]
+        v = HumanBody(skeleton, detail=0.3).joint_vertices("head")
     else:
         from mvrender.scene.body_meshes import body_meshes
 

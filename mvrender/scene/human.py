@@ -206,6 +206,14 @@ class HumanBody:
         return skin(self.rest_vertices, self.rest_normals, self.bones, self.weights,
                     self.transforms(joint_world))
 
+    def joint_vertices(self, joint: str, share: float = 0.5) -> np.ndarray:
+        """(N, 3) float64 metres: the rest vertices that ``joint`` moves with more than ``share`` of their
+        weight (the head's: hair included), in that joint's own frame."""
+        j = self.skeleton.index(joint)
+        weight = np.sum(self.weights * (self.bone_joint[self.bones] == j), axis=1)
+        inverse = np.linalg.inv(self.bind_world[j])
+        return self.rest_vertices[weight > share].astype(np.float64) @ inverse[:3, :3].T + inverse[:3, 3]
+
 
 def grip_style(skeleton: Skeleton, side: str) -> str:
     """The grip ("matched", "traditional") of hand ``side``, read from its grip joint's fixed angles."""
