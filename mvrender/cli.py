@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"mvrender {__import__('mvrender').__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     for add in (_render_parser, _motion_parser, _check_parser, _still_parser, _compare_parser, _demo_parser,
-                _poses_parser, _export_parser):
+                _poses_parser, _export_parser, _studio_parser):
         add(sub)
     return ap
 
@@ -163,6 +163,19 @@ def _poses_parser(sub) -> None:
     ps = psub.add_parser("solve", help="solve UP/DOWN poses by IK → poses/<kit>.<profile>.toml")
     ps.add_argument("--kit", default="rock")
     ps.add_argument("--profile", default="default")
+
+
+def _studio_parser(sub) -> None:
+    s = sub.add_parser("studio", help="a local web page: play the song live, set camera, lights and poses")
+    _common_midi(s)
+    s.add_argument("--audio", type=Path, default=None,
+                   help="the song's audio (default: the drum synthesiser plays the part)")
+    _config_args(s, "render preset the page starts from, in configs/ or a .toml (default preview)")
+    s.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0: any free one)")
+    s.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    s.add_argument("--save-dir", type=Path, default=None,
+                   help="where Save writes configs/ and scenes/ (default: the working directory)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -334,6 +347,18 @@ def cmd_compare(args) -> int:
     return 1 if failed else 0
 
 
+def cmd_studio(args) -> int:
+    from mvrender.studio.server import serve
+    from mvrender.studio.session import Studio
+
+    studio = Studio.open(request(args))
+    try:
+        serve(studio, args.host, args.port, args.save_dir, announce=lambda line: print(line, flush=True))
+    except KeyboardInterrupt:
+        print("mvrender studio: stopped", file=sys.stderr)
+    return 0
+
+
 COMMANDS = {
     "compare": cmd_compare,
     "render": cmd_render,
@@ -343,4 +368,5 @@ COMMANDS = {
     "demo": cmd_demo,
     "poses": cmd_poses,
     "export": cmd_export,
+    "studio": cmd_studio,
 }

@@ -255,3 +255,53 @@ def _profile_terms(profile) -> tuple[str, Proportions, dict[str, str], float]:
     if profile is None:
         return "default", Proportions(), {"L": "matched", "R": "matched"}, STROKE_HEIGHT
     return profile.name, profile.proportions, profile.grips, profile.spec.stroke_height
+
+
+def edit_pose(kit: Kit, profile, table: str, limb: str, event_type: str, angles: np.ndarray) -> Path:
+    """Write one pose of (kit, profile)'s library file as a hand edit: ``angles`` (C, 3) degrees for the
+    limb's chain (``chain_of(limb)``), marked ``solved = "edited"`` so a later solve keeps it. The library
+    is solved and stored first if it has no file yet. Returns the file (written atomically)."""
+    path = library_file(kit, profile)
+    if path is None:
+        pose_library(kit, profile)
+        path = library_file(kit, profile)
+    if path is None:
+        raise KitError("the pose library could not be stored anywhere (no writable poses folder)")
+    rows = [[round(float(x), 5) for x in row] for row in np.asarray(angles, dtype=np.float64)]
+    _rewrite_entry(path, table, limb, event_type, rows, "edited")
+    return path
+
+
+def revert_pose(kit: Kit, profile, table: str, limb: str, event_type: str) -> Path:
+    """Undo a hand edit: the pose of (table, limb, event type) is solved again (the library's other hand
+    edits kept) and stored. Returns the library's file."""
+    path = library_file(kit, profile)
+    if path is not None:
+        doc, _ = read_library_file(path)
+        entry = _entry(doc, path, table, limb, event_type)
+        rows = [[float(x) for x in entry[j]] for j in chain_of(limb)]
+        _rewrite_entry(path, table, limb, event_type, rows, _angles_hash(rows))
+    pose_library(kit, profile, resolve=True)
+    return library_file(kit, profile) or path
+
+
+def _entry(doc: dict | None, path: Path, table: str, limb: str, event_type: str) -> dict:
+    key = f"{limb}.{event_type}"
+    if doc is None or table not in ("down", "up") or key not in doc.get(table, {}):
+        raise KitError(f"no pose {key} in the {table} table", path=path, field=f"{table}.{key}")
+    return doc[table][key]
+
+
+def _rewrite_entry(path: Path, table: str, limb: str, event_type: str, rows: list[list[float]],
+                   solved: str) -> None:
+    """The file at ``path`` again with one entry's angles ``rows`` and its ``solved`` mark."""
+    doc, _ = read_library_file(path)
+    entry = _entry(doc, path, table, limb, event_type)
+    chain = chain_of(limb)
+    if len(rows) != len(chain) or any(len(r) != 3 for r in rows):
+        raise KitError(f"expected {len(chain)} rows of [rx, rz, ry] degrees ({', '.join(chain)})",
+                       path=path, field=f"{table}.{limb}.{event_type}")
+    for joint, row in zip(chain, rows):
+        entry[joint] = row
+    entry["solved"] = solved
+    write_text_atomic(path, _dump(doc))

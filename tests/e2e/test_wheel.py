@@ -137,3 +137,16 @@ def test_a_pose_library_solved_by_an_installed_tool_goes_to_the_user_cache(insta
     assert r.returncode == 0, r.stderr
     with np.load(work / "m.npz") as a, np.load(work / "m2.npz") as b:
         assert np.array_equal(a["joint_world"], b["joint_world"])
+
+
+@pytest.mark.slow
+def test_the_installed_wheel_carries_the_studio_page(installed):
+    bin_dir, env, *_ = installed
+    r = subprocess.run([str(bin_dir / "python"), "-c", "from mvrender.studio.server import static_files; "
+                        "print(' '.join(f'{k}:{len(v)}' for k, v in sorted(static_files().items())))"],
+                       capture_output=True, text=True, cwd=installed[2], env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    sizes = dict(item.split(":") for item in r.stdout.split())
+    for name in ("index.html", "studio.js", "studio.css", "vendor/three.min.js", "vendor/THREE-LICENSE.txt"):
+        assert int(sizes.get(name, 0)) > 0, f"{name} is missing from the wheel: {sorted(sizes)}"
+    assert int(sizes["vendor/three.min.js"]) > 500_000

@@ -1,0 +1,183 @@
+"""The renderer's meshes as the studio page draws them: one JSON manifest and one binary blob.
+
+The groups are the ones ``scene.builder.collect_parts`` makes for Mitsuba (the same kit, sticks, body and
+stage, at a lower ``detail``: fewer segments around the cylinders and cymbals): static groups in world
+space; each rigid piece of a moving group as a mesh of its own in its attach frame; each region of the
+human with its skin weights. Everything that moves follows *nodes*: the joints and kit parts the rigid
+pieces are attached to (``joint:<name>``, ``part:<name>``) and the human's skin bones (``bone:<k>``, four
+influences per vertex, the asset's weights). A frame is one (4, 4) matrix per node: the attach frame's
+world transform, or the skin bone's skinning transform (world now times bind inverse), so the page's
+vertex = Σ wᵢ·Mᵢ·v with the rest vertices sent here.
+
+What differs from the path-traced frame: the page blends the human's skin bones linearly (in its script,
+on the CPU: a software WebGL skins ~10x slower) where the renderer blends dual quaternions
+(``scene.human.skin``), so a strongly twisted forearm thins a little on the page; materials are a base
+colour, a metalness and a roughness read from each BSDF (``preview_material``), without the front heads'
+printed logos; the stage's area lights are directional lights from the same places, without shadows or
+light bouncing; the music-driven cue lights are not shown.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from mvrender.animation.motion import Motion
+from mvrender.scene.builder import SceneParts
+from mvrender.scene.materials import MATERIALS
+
+SKIN_INFLUENCES = 4        # three.js skins with four bones per vertex; the asset has four
+
+
+@dataclass
+class NodeTable:
+    """The nodes of the page's skeleton: attach frames of the rigid moving pieces, then skin bones.
+
+    attach : (N_a,) "joint:<name>" / "part:<name>"
+    body   : the HumanBody whose skin bones follow (None for the mannequin)
+    """
+
+    attach: list[str]
+    body: object | None
+
+    @property
+    def names(self) -> list[str]:
+        n_bones = 0 if self.body is None else len(self.body.bone_joint)
+        return self.attach + [f"bone:{k}" for k in range(n_bones)]
+
+    def matrices(self, joint_world: np.ndarray, joint_names, part_world: np.ndarray,
+                 part_names) -> np.ndarray:
+        """(F, N, 16) float32: every node's matrix at every frame, column-major (three.js
+        ``Matrix4.fromArray``), metres; from the joints' (F, J, 4, 4) and the kit parts' (F, P, 4, 4) world
+        transforms (a Motion's ``joint_world``, ``part_world`` and their names)."""
+        joints = {str(n): i for i, n in enumerate(joint_names)}
+        parts = {str(n): i for i, n in enumerate(part_names)}
+        F = len(joint_world)
+        out = np.empty((F, len(self.names), 4, 4), dtype=np.float64)
+        for k, attach in enumerate(self.attach):
+            kind, target = attach.split(":", 1)
+            out[:, k] = joint_world[:, joints[target]] if kind == "joint" else part_world[:, parts[target]]
+        if self.body is not None:
+            order = [joints[n] for n in self.body.skeleton.names]
+            a = len(self.attach)
+            for f in range(F):
+                out[f, a:] = self.body.transforms(joint_world[f][order])
+        return np.ascontiguousarray(out.transpose(0, 1, 3, 2).reshape(F, -1, 16), dtype=np.float32)
+
+    def of_motion(self, motion: Motion) -> np.ndarray:
+        """``matrices`` at every frame of ``motion``."""
+        return self.matrices(motion.joint_world, motion.joint_names, motion.part_world, motion.part_names)
+
+
+class Blob:
+    """Arrays appended into one little-endian byte string; each recorded as {offset, count, type}."""
+
+    TYPES = {np.dtype(np.float32): "f32", np.dtype(np.uint32): "u32", np.dtype(np.uint16): "u16"}
+
+    def __init__(self):
+        self.chunks: list[bytes] = []
+        self.size = 0
+
+    def add(self, array: np.ndarray, dtype) -> dict:
+        a = np.ascontiguousarray(array, dtype=dtype)
+        ref = {"offset": self.size, "count": int(a.size), "type": self.TYPES[a.dtype]}
+        data = a.astype(a.dtype.newbyteorder("<"), copy=False).tobytes()
+        pad = (-len(data)) % 4
+        self.chunks.append(data + b"\0" * pad)
+        self.size += len(data) + pad
+        return ref
+
+    def bytes(self) -> bytes:
+        return b"".join(self.chunks)
+
+
+def preview_material(bsdf: dict) -> dict:
+    """{colour (3,) linear RGB, metalness 0..1, roughness 0..1} of a Mitsuba BSDF dict: the diffuse or
+    specular colour, a conductor's reflectance at normal incidence from its eta and k (a named metal:
+    a light grey), roughness √alpha; a blend mixes its two by ``weight``."""
+    kind = bsdf.get("type")
+    if kind in ("blendbsdf", "mask", "twosided", "bumpmap", "normalmap"):
+        children = [v for k, v in bsdf.items() if isinstance(v, dict) and k.startswith(("bsdf", "nested"))]
+        if kind == "blendbsdf" and len(children) == 2:
+            w = float(_value(bsdf.get("weight"), 0.5))
+            a, b = preview_material(children[0]), preview_material(children[1])
+            return {k: [(1 - w) * x + w * y for x, y in zip(a[k], b[k])] if k == "colour"
+                    else (1 - w) * a[k] + w * b[k] for k in a}
+        if children:
+            return preview_material(children[0])
+    alpha = float(_value(bsdf.get("alpha"), 0.0 if kind in ("conductor", "dielectric") else 0.5))
+    rough = float(np.clip(np.sqrt(max(alpha, 0.0)), 0.04, 1.0))
+    if kind in ("conductor", "roughconductor"):
+        if "eta" in bsdf and "k" in bsdf:
+            n, k = np.asarray(_value(bsdf["eta"], 1.0)), np.asarray(_value(bsdf["k"], 0.0))
+            colour = ((n - 1) ** 2 + k ** 2) / ((n + 1) ** 2 + k ** 2)
+        else:
+            colour = np.full(3, 0.62)
+        colour = colour * np.asarray(_value(bsdf.get("specular_reflectance"), 1.0))
+        return {"colour": _rgb3(colour), "metalness": 1.0, "roughness": rough}
+    if kind in ("dielectric", "thindielectric", "roughdielectric"):
+        return {"colour": [0.9, 0.9, 0.9], "metalness": 0.0, "roughness": 0.1}
+    colour = _value(bsdf.get("reflectance", bsdf.get("diffuse_reflectance", bsdf.get("base_color"))), 0.5)
+    return {"colour": _rgb3(colour), "metalness": 0.0, "roughness": 1.0 if kind == "diffuse" else rough}
+
+
+def _value(v, default):
+    """A BSDF parameter's value: a number, an {"type": "rgb", "value": …}, or a texture (its mean colour
+    where it names one, else ``default``)."""
+    if v is None:
+        return default
+    if isinstance(v, dict):
+        if "value" in v:
+            return v["value"]
+        return v.get("mean", default)
+    return v
+
+
+def _rgb3(c) -> list[float]:
+    return [round(float(x), 4) for x in np.broadcast_to(np.asarray(c, dtype=np.float64), (3,))]
+
+
+def scene_payload(parts: SceneParts) -> tuple[dict, bytes, NodeTable]:
+    """(manifest, blob, nodes) of the groups of ``parts``. Manifest: {"nodes": [names], "meshes": [{name,
+    kind "static"|"rigid"|"skinned", node (rigid: its node), material {colour, metalness, roughness},
+    position/normal/index/skinIndex/skinWeight: blob refs}]}; positions and normals (V, 3) float32 metres
+    (world; a rigid piece's in its node's frame), index (F, 3) uint32, skinIndex (V, 4) uint16 into the
+    nodes, skinWeight (V, 4) float32."""
+    blob, meshes, attach = Blob(), [], []
+    for name, (v, n, f) in parts.static.items():
+        meshes.append({"name": name, "kind": "static",
+                       "material": preview_material(MATERIALS[parts.static_material[name]]),
+                       "position": blob.add(v, np.float32), "normal": blob.add(n, np.float32),
+                       "index": blob.add(f, np.uint32)})
+    for name, g in parts.moving.items():
+        start = 0
+        for k, (a, lv, ln) in enumerate(zip(g.attach, g.local_vertices, g.local_normals)):
+            if a not in attach:
+                attach.append(a)
+            stop = start + len(lv)
+            own = g.faces[np.all((g.faces >= start) & (g.faces < stop), axis=1)] - start
+            meshes.append({"name": f"{name}.{k}", "kind": "rigid", "node": attach.index(a),
+                           "material": preview_material(MATERIALS[g.material]),
+                           "position": blob.add(lv, np.float32), "normal": blob.add(ln, np.float32),
+                           "index": blob.add(own, np.uint32)})
+            start = stop
+    body = next(iter(parts.skinned.values())).body if parts.skinned else None
+    for name, g in parts.skinned.items():
+        ids = g.vertex_ids
+        meshes.append(_skinned(blob, name, preview_material(g.bsdf), g.body.rest_vertices[ids],
+                               g.body.rest_normals[ids], g.faces, g.body.bones[ids] + len(attach),
+                               g.body.weights[ids]))
+    nodes = NodeTable(attach, body)
+    return {"nodes": nodes.names, "meshes": meshes}, blob.bytes(), nodes
+
+
+def _skinned(blob: Blob, name, material, v, n, faces, index, weight) -> dict:
+    return {"name": name, "kind": "skinned", "material": material, "position": blob.add(v, np.float32),
+            "normal": blob.add(n, np.float32), "index": blob.add(faces, np.uint32),
+            "skinIndex": blob.add(index, np.uint16), "skinWeight": blob.add(weight, np.float32)}
+
+
+def manifest_json(manifest: dict) -> bytes:
+    return json.dumps(manifest, separators=(",", ":")).encode()
