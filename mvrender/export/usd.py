@@ -83,7 +83,7 @@ class _Writer:
         self.materials = {name: self._material(name) for name in sc.materials}
         tracks = {tr.node: tr for tr in sc.tracks}
         for i, node in enumerate(sc.nodes):
-            if i in self.skeleton_nodes:
+            if i in self.skeleton_nodes or node.skin is not None:    # in a skin's SkelRoot
                 continue
             parent = self.paths.get(node.parent, ROOT) if node.parent is not None else ROOT
             self.paths[i] = self._unique(f"{parent}/{prim_name(node.name)}")

@@ -37,9 +37,53 @@ def tiny_midi(path: Path) -> Path:
     return path
 
 
+def groove_midi(path: Path) -> Path:
+    """Twelve bars at 150 bpm: eighth-note hi-hats, kick and snare, a crash every four bars after a
+    tom fill; the director cuts it into four shots."""
+    import mido
+
+    q = 480
+    notes = []
+    for bar in range(12):
+        for beat in range(4):
+            t = (bar * 4 + beat) * q
+            if bar % 4 == 3 and beat >= 2:
+                notes += [(t + k * q // 4, n) for k, n in enumerate((48, 45, 43, 41))]
+                continue
+            notes += [(t, 42), (t + q // 2, 42), (t, 36 if beat % 2 == 0 else 38)]
+            if beat == 0 and bar % 4 == 0:
+                notes.append((t, 49))
+    mid = mido.MidiFile(ticks_per_beat=q)
+    tr = mido.MidiTrack()
+    tr.append(mido.MetaMessage("set_tempo", tempo=400000, time=0))
+    now = 0
+    for t, n in sorted(notes):
+        tr.append(mido.Message("note_on", channel=9, note=n, velocity=100, time=t - now))
+        tr.append(mido.Message("note_off", channel=9, note=n, velocity=0, time=0))
+        now = t
+    mid.tracks.append(tr)
+    mid.save(path)
+    return path
+
+
 @pytest.fixture(scope="session")
 def midi(tmp_path_factory) -> Path:
     return tiny_midi(tmp_path_factory.mktemp("export") / "tiny.mid")
+
+
+@pytest.fixture(scope="session")
+def exports(tmp_path_factory, midi) -> dict:
+    """The tiny part exported once per format, as the tests read them: {suffix: (path, ExportResult)}.
+    glTF at the default 60 fps; USD at 24 fps with a user's audio; BVH at 24 fps without audio."""
+    from mvrender.pipeline import Request, export
+
+    d = tmp_path_factory.mktemp("exports")
+    song_audio = d / "song.wav"
+    out = {".glb": export(Request(midi=midi, output=d / "perf.glb"), fps=60.0)}
+    (d / "perf.wav").rename(song_audio)
+    out[".usda"] = export(Request(midi=midi, output=d / "perf.usda", audio=song_audio), fps=24.0)
+    out[".bvh"] = export(Request(midi=midi, output=d / "perf.bvh", no_audio=True), fps=24.0)
+    return {k: (r.output, r) for k, r in out.items()}
 
 
 def validate_gltf(path: Path) -> dict:

@@ -9,7 +9,7 @@ import pytest
 
 from mvrender.animation.kit import BEATER_RADIUS
 from mvrender.export.usd import prim_name
-from mvrender.pipeline import Request, export, read_song
+from mvrender.pipeline import Request, read_song
 from tests.export.conftest import blender_probe, ours_from_blender
 
 pytestmark = pytest.mark.slow
@@ -42,10 +42,11 @@ def _check_length(report: dict, res) -> None:
     assert last_frame <= report["key_last"] < last_frame + 1
 
 
-@pytest.mark.parametrize("suffix,fps", [(".glb", 60.0), (".usda", 24.0)])
-def test_blender_imports_the_scene_and_the_sites_are_ours_at_every_event(tmp_path, midi, suffix, fps):
-    out = tmp_path / f"perf{suffix}"
-    res = export(Request(midi=midi, output=out, no_audio=True), fps=fps)
+@pytest.mark.parametrize("suffix", [".glb", ".usda"])
+def test_blender_imports_the_scene_and_the_sites_are_ours_at_every_event(exports, midi, suffix):
+    """glTF at the default 60 fps, USD at 24: keyed at every event, so exactly there."""
+    out, res = exports[suffix]
+    fps = res.fps
     times, expect = _events_and_sites(midi)
     fmt = "gltf" if suffix == ".glb" else "usd"
     names = {s: f"site.{s}" if fmt == "gltf" else prim_name(f"site.{s}") for s in SITES}
@@ -58,11 +59,10 @@ def test_blender_imports_the_scene_and_the_sites_are_ours_at_every_event(tmp_pat
         assert report["frame_start"] == 0 and report["frame_end"] == res.frames - 1
 
 
-def test_blender_imports_the_bvh_at_its_frame_rate_and_the_stick_tips_are_ours(tmp_path, midi):
+def test_blender_imports_the_bvh_at_its_frame_rate_and_the_stick_tips_are_ours(exports, midi):
     """BVH holds frames only: at the frame nearest each event, the grips' bones end at our stick tips."""
-    fps = 24.0
-    out = tmp_path / "perf.bvh"
-    res = export(Request(midi=midi, output=out, no_audio=True), fps=fps)
+    out, res = exports[".bvh"]
+    fps = res.fps
     song = read_song(Request(midi=midi))
     events = np.array([e.time_s for e in song.reading.performance.events])
     frames = np.round(events * fps) / fps

@@ -4,7 +4,6 @@ skin, a track for every moving part, a key at every event, cameras, lights, mate
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pygltflib
@@ -15,17 +14,20 @@ from mvrender.export.scene_data import SAME_TIME_S, sample_times
 from mvrender.pipeline import Request, config_of, export, read_song, shot_list
 from mvrender.resources import data_dir
 from mvrender.scene.materials import MATERIALS
-from tests.export.conftest import validate_gltf
+from tests.export.conftest import groove_midi, validate_gltf
 
-CORPUS = Path(__file__).resolve().parents[1] / "data" / "corpus"
 KITS = sorted(p.stem for p in data_dir("kits").glob("*.toml") if p.stem != "notemap-gm")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kit", KITS)
-def test_the_khronos_validator_finds_no_error_in_any_kit(tmp_path, midi, kit):
-    out = tmp_path / ("perf.gltf" if kit == "jazz" else "perf.glb")    # both containers
-    export(Request(midi=midi, kit=kit, output=out, no_audio=True), fps=12.0)
+def test_the_khronos_validator_finds_no_error_in_any_kit(tmp_path, midi, exports, kit):
+    """rock: the shared 60 fps .glb; the others at 12 fps, jazz as a .gltf (JSON, embedded buffer)."""
+    if kit == "rock":
+        out = exports[".glb"][0]
+    else:
+        out = tmp_path / ("perf.gltf" if kit == "jazz" else "perf.glb")
+        export(Request(midi=midi, kit=kit, output=out, no_audio=True), fps=12.0)
     report = validate_gltf(out)
     issues = report["issues"]
     errors = [m for m in issues["messages"] if m["severity"] == 0]
@@ -39,9 +41,8 @@ def _doc(path):
     return pygltflib.GLTF2().load(str(path))
 
 
-def test_every_moving_part_is_keyed_at_every_frame_and_event(tmp_path, midi):
-    out = tmp_path / "perf.glb"
-    res = export(Request(midi=midi, output=out, no_audio=True), fps=30.0)
+def test_every_moving_part_is_keyed_at_every_frame_and_event(exports, midi):
+    out, res = exports[".glb"]
     doc = _doc(out)
     song = read_song(Request(midi=midi))
     motion = song.motion(np.zeros(1))
@@ -51,14 +52,14 @@ def test_every_moving_part_is_keyed_at_every_frame_and_event(tmp_path, midi):
     assert set(map(str, motion.joint_names)) <= animated
     assert {"stick.L", "stick.R", "hihat.top", "beater.kick", "human"} <= set(names)
     events = np.array([e.time_s for e in song.reading.performance.events])
-    frames = np.arange(res.frames) / 30.0
+    frames = np.arange(res.frames) / 60.0
     stick = names.index("stick.R")
     channel = next(c for c in doc.animations[0].channels if c.target.node == stick)
     acc = doc.accessors[doc.animations[0].samplers[channel.sampler].input]
     assert acc.count == res.keys == len(sample_times(frames, events))
     assert acc.min[0] == 0.0 and acc.max[0] == pytest.approx(max(frames[-1], events.max()), abs=1e-5)
     scene = doc.scenes[0].extras
-    assert scene["fps"] == 30.0 and scene["frame_count"] == res.frames
+    assert scene["fps"] == 60.0 and scene["frame_count"] == res.frames
     assert len(scene["events"]) == len(events)
     assert doc.skins and len(doc.skins[0].joints) == 23                # the human's skin bones
 
@@ -73,9 +74,9 @@ def test_sample_times_hold_every_frame_and_every_event_once():
 
 
 def test_the_directors_cuts_are_cameras_with_their_shots(tmp_path):
-    """A real groove (87 s, 8 shots): a camera per shot, keyed over its shot only."""
+    """Twelve bars, four shots: a camera per shot, keyed over its shot only."""
     out = tmp_path / "perf.gltf"
-    midi = CORPUS / "real_drums" / "gmd_drummer1_session1_1_funk_80_beat_4-4.mid"
+    midi = groove_midi(tmp_path / "groove.mid")
     req = Request(midi=midi, output=out, no_audio=True, config="stage", overrides=("stage=club",))
     export(req, fps=2.0)
     doc = json.loads(out.read_text())
