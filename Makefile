@@ -7,10 +7,11 @@ STAMP := $(VENV)/.installed
 LLVM_STAMP := $(VENV)/.llvm
 BLENDER_STAMP := $(VENV)/.blender
 VALIDATOR_STAMP := $(VENV)/.gltf-validator
+CHROMIUM_STAMP := $(VENV)/.chromium
 
 .PHONY: setup demo test test-fast lint golden clean
 
-setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP)
+setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP) $(CHROMIUM_STAMP)
 
 $(VENV)/bin/python:
 	python3 -m venv $(VENV)
@@ -23,6 +24,11 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 # drjit's LLVM backend needs libLLVM >= 16 (Debian 12 ships 15): install libllvm19 when missing.
 $(LLVM_STAMP): | $(VENV)/bin/python
 	@bash .ci/ensure-llvm
+	touch $@
+
+# The studio's browser tests: Debian's Chromium (playwright drives it; it downloads no browser of its own).
+$(CHROMIUM_STAMP): .ci/ensure-chromium | $(VENV)/bin/python
+	@bash .ci/ensure-chromium
 	touch $@
 
 # The export tests' real clients: Blender (bpy, in a venv of its own: it pins numpy < 2) and the Khronos

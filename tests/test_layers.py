@@ -63,3 +63,16 @@ def test_export_reads_the_scene_never_video_the_pipeline_or_the_cli(path):
     bad = [m for m, _ in _imports(path)
            if m.startswith(("mvrender.video", "mvrender.pipeline", "mvrender.cli", "mvrender.studio"))]
     assert not bad, f"{path.name} imports {bad}"
+
+
+@pytest.mark.parametrize("path", _modules("studio"), ids=lambda p: p.name)
+def test_the_studio_is_a_front_end_nothing_below_it_imports(path):
+    bad = [m for m, _ in _imports(path) if m.startswith("mvrender.cli")]
+    assert not bad, f"{path.name} imports {bad}"
+
+
+def test_only_the_cli_imports_the_studio():
+    offenders = [p.relative_to(PACKAGE) for p in PACKAGE.rglob("*.py")
+                 if p.parent.name != "studio" and p.name != "cli.py"
+                 and any(m.startswith("mvrender.studio") for m, _ in _imports(p))]
+    assert not offenders, f"the studio is a front end: {offenders}"

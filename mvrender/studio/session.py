@@ -37,7 +37,7 @@ PAGE_FPS = 60.0            # samples per second of the Motion the page interpola
 CHUNK_S = 4.0              # seconds of Motion per request
 PAGE_DETAIL = 0.3          # the page's mesh detail, at most the config's render.detail (57k triangles
                            # with the rock kit and the human, against 131k at the renderer's 1.0)
-DRAFT = {"width": 480, "height": 270, "spp": 8}   # "Render this frame": a draft still
+DRAFT = {"width": 480, "height": 270, "spp": 8, "detail": 0.5}   # "Render this frame": a draft still
 
 
 def set_key(data: dict, dotted: str, value) -> None:
@@ -249,7 +249,8 @@ class Studio:
                "fov": float(fov)}
         cfg = self.edited_config({"camera.rig": "path", "camera.path": [key],
                                   "render.width": int(size["width"]), "render.height": int(size["height"]),
-                                  "render.spp": int(size["spp"]), "render.motion_blur": 0.0}, "render")
+                                  "render.spp": int(size["spp"]), "render.detail": float(size["detail"]),
+                                  "render.motion_blur": 0.0}, "render")
         start = time.perf_counter()
         with self.render_lock:
             motion = self.song.motion(np.array([float(time_s)]))

@@ -644,6 +644,7 @@ async function main() {
     studio.lastFrames = studio.frames; }, 1000);
   studio.three = { THREE, renderer, scene, camera };
   studio.quality = quality;
+  studio.loaded = (t) => motionAt(t) !== null && (viewMode !== "rig" || cameraAt(t) !== null);
   studio.time = songTime; studio.audio = audio; studio.info = info; studio.camera = viewCamera;
   studio.ready = true;
 }
