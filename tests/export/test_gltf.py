@@ -102,3 +102,26 @@ def test_materials_are_metallic_roughness_from_ours():
     bronze = pbr_of(MATERIALS["bronze"])              # F0 of B20 from its complex IOR
     n, k = 0.24, 3.55
     assert bronze.base_color[0] == pytest.approx(((n - 1) ** 2 + k ** 2) / ((n + 1) ** 2 + k ** 2))
+
+
+@pytest.mark.slow
+def test_the_mannequin_is_rigid_parts_on_the_joints_and_valid(tmp_path, midi):
+    """A mannequin drummer: no skin, its pieces are meshes on the joints' nodes."""
+    import dataclasses
+
+    from mvrender.export.gltf import write_gltf
+    from mvrender.export.scene_data import gather
+    from mvrender.pipeline import scene_plan
+
+    req = Request(midi=midi)
+    song, cfg = read_song(req), config_of(req)
+    motion = song.motion(np.arange(12) / 6.0)
+    plan = scene_plan(song, cfg, motion.events)
+    plan = dataclasses.replace(plan, body=plan.body.model_copy(update={"model": "mannequin"}))
+    out = write_gltf(gather(plan, motion, 6.0, 2.0), tmp_path / "mannequin.glb")
+    doc = _doc(out)
+    assert not doc.skins
+    by_name = {n.name: n for n in doc.nodes}
+    for joint in ("head", "elbow.R", "knee.L", "chest"):
+        assert by_name[joint].mesh is not None, joint
+    assert validate_gltf(out)["issues"]["numErrors"] == 0
