@@ -23,8 +23,12 @@ def _frames_arg(text: str) -> tuple[int, int | None]:
     return start, stop
 
 
-def _common_midi(p: argparse.ArgumentParser) -> None:
-    p.add_argument("midi", type=Path, help="the drum part: a Standard MIDI File")
+def _common_midi(p: argparse.ArgumentParser, from_audio: bool = False) -> None:
+    if from_audio:
+        p.add_argument("midi", type=Path, nargs="?", default=None,
+                       help="the drum part: a Standard MIDI File (none: transcribed from --audio)")
+    else:
+        p.add_argument("midi", type=Path, help="the drum part: a Standard MIDI File")
     p.add_argument("--kit", default="rock", help="kit name in kits/ or a kit .toml (default rock)")
     p.add_argument("--profile", default="default",
                    help="drummer profile in poses/ or a .toml (default default)")
@@ -42,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"mvrender {__import__('mvrender').__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     for add in (_render_parser, _motion_parser, _check_parser, _still_parser, _compare_parser, _demo_parser,
-                _poses_parser, _export_parser, _studio_parser):
+                _poses_parser, _export_parser, _studio_parser, _transcribe_parser):
         add(sub)
     return ap
 
@@ -55,8 +59,10 @@ def _config_args(p: argparse.ArgumentParser, config_help: str) -> None:
 
 def _render_parser(sub) -> None:
     r = sub.add_parser("render", help="render the video of a drum part")
-    _common_midi(r)
-    r.add_argument("--audio", type=Path, default=None, help="the song's audio (WAV/FLAC/MP3/OGG/M4A)")
+    _common_midi(r, from_audio=True)
+    r.add_argument("--audio", type=Path, default=None,
+                   help="the song's audio (WAV/FLAC/MP3/OGG/M4A); alone, without a MIDI file, its drums are "
+                        "transcribed first (cached in the work dir)")
     r.add_argument("--no-audio", action="store_true", help="a silent video (default: synthesise the drums)")
     r.add_argument("--audio-offset", type=float, default=0.0, metavar="SECONDS",
                    help="shift the audio against the MIDI (positive: audio starts later)")

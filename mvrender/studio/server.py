@@ -53,7 +53,7 @@ def static_files() -> dict[str, bytes]:
 class StudioServer(ThreadingHTTPServer):
     daemon_threads = True
 
-    def __init__(self, address, studio: Studio, roots: SaveRoots):
+    def __init__(self, address, studio: Studio | None, roots: SaveRoots):
         self.studio, self.roots = studio, roots
         self.static = static_files()
         super().__init__(address, Handler)
@@ -275,22 +275,27 @@ def _vector(body: dict, key: str) -> list[float]:
     return [float(v) for v in value]
 
 
-def serve(studio: Studio, host: str = "127.0.0.1", port: int = 8765, save_dir: Path | None = None,
+def serve(req, host: str = "127.0.0.1", port: int = 8765, save_dir: Path | None = None,
           announce=print) -> None:
-    """Serve the studio page until Ctrl-C (KeyboardInterrupt); ``announce`` gets the URL line."""
+    """Serve the studio page of ``req`` (a pipeline.Request) until Ctrl-C (KeyboardInterrupt).
+
+    The address and the save dir are checked and the port taken first, then the song read
+    (Studio.open); any problem is an MvrenderError before anything is served. ``announce`` gets the
+    line with the URL (port 0: the one the system chose)."""
     if not 0 <= port <= 65535:
         raise MvrenderError(f"{port} is not a TCP port (0..65535)", field="--port")
     if save_dir is not None and Path(save_dir).exists() and not Path(save_dir).is_dir():
         raise MvrenderError("is a file; the save dir must be a folder", path=save_dir, field="--save-dir")
     try:
-        server = StudioServer((host, port), studio, SaveRoots(save_dir or Path.cwd()))
+        server = StudioServer((host, port), None, SaveRoots(save_dir or Path.cwd()))
     except OSError as exc:
-        studio.close()
         raise MvrenderError(f"cannot listen on {host}:{port} ({exc.strerror or exc})",
                             field="--port") from None
-    announce(f"mvrender studio: {server.url}  (Ctrl-C stops it)")
     try:
+        server.studio = Studio.open(req)
+        announce(f"mvrender studio: {server.url}  (Ctrl-C stops it)")
         server.serve_forever(poll_interval=0.25)
     finally:
         server.server_close()
-        studio.close()
+        if server.studio is not None:
+            server.studio.close()
