@@ -8,10 +8,11 @@ LLVM_STAMP := $(VENV)/.llvm
 BLENDER_STAMP := $(VENV)/.blender
 VALIDATOR_STAMP := $(VENV)/.gltf-validator
 CHROMIUM_STAMP := $(VENV)/.chromium
+FLUID_STAMP := $(VENV)/.fluidsynth
 
 .PHONY: setup demo test test-fast lint golden clean
 
-setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP) $(CHROMIUM_STAMP)
+setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP) $(CHROMIUM_STAMP) $(FLUID_STAMP)
 
 $(VENV)/bin/python:
 	python3 -m venv $(VENV)
@@ -24,6 +25,11 @@ $(STAMP): pyproject.toml | $(VENV)/bin/python
 # drjit's LLVM backend needs libLLVM >= 16 (Debian 12 ships 15): install libllvm19 when missing.
 $(LLVM_STAMP): | $(VENV)/bin/python
 	@bash .ci/ensure-llvm
+	touch $@
+
+# The transcription tests' audio: Groove MIDI performances through FluidSynth with Debian's GM soundfont.
+$(FLUID_STAMP): .ci/ensure-fluidsynth | $(VENV)/bin/python
+	@bash .ci/ensure-fluidsynth
 	touch $@
 
 # The studio's browser tests: Debian's Chromium (playwright drives it; it downloads no browser of its own).

@@ -111,7 +111,10 @@ def _motion_parser(sub) -> None:
 
 def _check_parser(sub) -> None:
     c = sub.add_parser("check", help="what was read: events per type and limb, dropped notes, warnings")
-    _common_midi(c)
+    _common_midi(c, from_audio=True)
+    c.add_argument("--audio", type=Path, default=None,
+                   help="without a MIDI file: check the drums transcribed from this audio (the ones a "
+                        "default `render --audio` cached, else transcribed now and not kept)")
     c.add_argument("--json", action="store_true", help="machine-readable output")
     c.add_argument("--cuts", action="store_true", help="print the auto-director's cut list for --config")
     _config_args(c, "render preset whose [camera.director] plans the cuts")
@@ -139,6 +142,14 @@ def _export_parser(sub) -> None:
     e.add_argument("--audio", type=Path, default=None,
                    help="the song's audio, copied beside the export (default: the synthesised drums, .wav)")
     e.add_argument("--no-audio", action="store_true", help="write no audio beside the export")
+
+
+def _transcribe_parser(sub) -> None:
+    t = sub.add_parser("transcribe", help="the drums of a song's audio as a General MIDI drum part with its "
+                                          "tempo map")
+    t.add_argument("audio", type=Path, help="the song (WAV/FLAC/MP3/OGG/M4A, anything ffmpeg decodes)")
+    t.add_argument("-o", "--output", type=Path, default=None, help="the MIDI file (default out/<song>.mid)")
+    t.add_argument("--quiet", action="store_true", help="no progress output")
 
 
 def _compare_parser(sub) -> None:
@@ -227,6 +238,21 @@ def cmd_motion(args) -> int:
 def cmd_check(args) -> int:
     from mvrender import pipeline
 
+    if args.midi is not None:
+        if args.audio is not None:
+            raise MvrenderError("check reads a MIDI file or, without one, the drums transcribed from "
+                                "--audio; not both", field="--audio")
+        return _check(args)
+    with pipeline.transcription_for_check(args.audio) as done:
+        how = "transcribed earlier" if done.cached else "transcribed now"
+        print(f"{args.audio}: no MIDI file given; checking the drums {how} ({done.midi})")
+        args.midi = done.midi
+        return _check(args)
+
+
+def _check(args) -> int:
+    from mvrender import pipeline
+
     warnings.simplefilter("ignore", RuntimeWarning)  # the report lists them
     song = pipeline.read_song(request(args))
     if args.cuts:
@@ -262,7 +288,15 @@ def cmd_render(args) -> int:
 
     previous = signal.signal(signal.SIGTERM, _stop)
     try:
-        pipeline.render(request(args))
+        req = request(args)
+        if req.midi is None:
+            req, done = pipeline.transcribed_request(req)
+            if done.cached:
+                print(f"{req.audio}: no MIDI file given; using the drums transcribed earlier ({done.midi})")
+            else:
+                print(f"{req.audio}: no MIDI file given; transcribed the drums: {_part_summary(done.part)}"
+                      f" → {done.midi}")
+        pipeline.render(req)
     finally:
         signal.signal(signal.SIGTERM, previous)
     return 0
@@ -337,6 +371,21 @@ def cmd_export(args) -> int:
     return 0
 
 
+def _part_summary(part) -> str:
+    from mvrender.transcribe.pieces import GM_NAMES
+
+    counts = ", ".join(f"{GM_NAMES.get(n, n)} {c}" for n, c in part.counts().items())
+    return f"{len(part.notes)} hits ({counts}), {part.bpm:.1f} bpm, {len(part.beats)} beats"
+
+
+def cmd_transcribe(args) -> int:
+    from mvrender import pipeline
+
+    done = pipeline.transcribe(args.audio, args.output, quiet=args.quiet)
+    print(f"wrote {done.midi}: {_part_summary(done.part)}")
+    return 0
+
+
 def cmd_compare(args) -> int:
     from mvrender.video.compare import compare_files
 
@@ -375,4 +424,5 @@ COMMANDS = {
     "poses": cmd_poses,
     "export": cmd_export,
     "studio": cmd_studio,
+    "transcribe": cmd_transcribe,
 }

@@ -16,6 +16,8 @@ from __future__ import annotations
 import os
 import tempfile
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
@@ -53,7 +55,7 @@ class ExecutorOptions:
 class Request:
     """What a user asked for, as the command line says it (names and paths, nothing loaded yet)."""
 
-    midi: Path
+    midi: Path | None                          # None: transcribe the drums from ``audio`` first
     kit: str | Path = "rock"
     profile: str | Path = "default"
     hands: str | None = None                   # None: the profile's
@@ -80,9 +82,92 @@ class Request:
     @classmethod
     def of(cls, **kw) -> "Request":
         """A Request from keywords, ignoring those that are not Request fields (e.g. a parsed argparse
-        namespace's ``command``); None values take the field's default."""
+        namespace's ``command``); None values take the field's default (``midi`` stays None: no MIDI)."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in kw.items() if k in names and v is not None})
+        return cls(**{k: v for k, v in kw.items() if k in names and (v is not None or k == "midi")})
+
+
+# -- stage 0: the drum part from the audio, when there is no MIDI file ------------------------------------
+TRANSCRIBED_NAME = "transcribed.mid"     # in a render's work dir: the drums transcribed from its audio
+
+
+@dataclass(frozen=True)
+class Transcribed:
+    """A transcription made or found: the MIDI file, whether it was there already, and (when made now)
+    the DrumPart with its counts and tempo."""
+
+    midi: Path
+    cached: bool
+    part: object | None = None          # transcribe.DrumPart
+
+
+def transcribe(audio: Path, output: Path | None = None, quiet: bool = False) -> Transcribed:
+    """``mvrender transcribe``: the drums of ``audio`` as a GM drum part with its beats, written to
+    ``output`` (default out/<audio>.mid, a .mid or .midi name). MvrenderError (nothing written) for a
+    missing, undecodable or silent file, or an output that cannot be written."""
+    from mvrender.transcribe import transcribe_file
+
+    output = Path(output) if output is not None else OUT_DIR / f"{Path(audio).stem}.mid"
+    if output.suffix.lower() not in (".mid", ".midi"):
+        raise MvrenderError(f"the output must be a .mid file, got {output.suffix or 'no suffix'}",
+                            path=output, field="-o")
+    check_writable(output, output.parent)
+    return Transcribed(midi=output, cached=False, part=transcribe_file(Path(audio), output, quiet=quiet))
+
+
+def cached_transcription(audio: Path, midi: Path, quiet: bool = False) -> Transcribed:
+    """The transcription of ``audio`` at ``midi``: the file there when it was made from these very bytes
+    by this method (its text event says so), else made now."""
+    from mvrender.transcribe import transcribe_file
+    from mvrender.video.ffmpeg import probe_audio
+
+    probe_audio(audio)   # a missing or undecodable file is refused before anything else
+    if _is_transcription_of(midi, audio):
+        return Transcribed(midi=midi, cached=True)
+    return Transcribed(midi=midi, cached=False, part=transcribe_file(audio, midi, quiet=quiet))
+
+
+def _is_transcription_of(midi: Path, audio: Path) -> bool:
+    from mvrender.transcribe import source_text
+    from mvrender.transcribe.smf import read_source
+
+    return midi.is_file() and read_source(midi) == source_text(audio)
+
+
+@contextmanager
+def transcription_for_check(audio: Path | None, quiet: bool = False) -> Iterator[Transcribed]:
+    """``check --audio A`` without a MIDI file: the transcription a default ``render --audio A`` cached
+    (out/<A>.frames/transcribed.mid) when it is of these bytes, else one made in a temporary folder that
+    is removed afterwards: check writes nothing."""
+    if audio is None:
+        raise MvrenderError("no MIDI file given: name one, or give the song's audio with --audio to check "
+                            "the drums transcribed from it", field="midi")
+    cached = OUT_DIR / f"{Path(audio).stem}.frames" / TRANSCRIBED_NAME
+    if Path(audio).is_file() and _is_transcription_of(cached, Path(audio)):
+        yield Transcribed(midi=cached, cached=True)
+        return
+    with tempfile.TemporaryDirectory(prefix="mvrender-check-") as tmp:
+        yield cached_transcription(Path(audio), Path(tmp) / f"{Path(audio).stem}.mid", quiet)
+
+
+def transcribed_request(req: Request) -> tuple[Request, Transcribed]:
+    """``render --audio A`` without a MIDI file: the request with ``midi`` set to the drums transcribed
+    from A, cached in the render's work dir (``TRANSCRIBED_NAME``; made again when the audio changes), and
+    the output and work dir named after the audio. Output and work dir are checked before transcribing."""
+    from dataclasses import replace
+
+    if req.audio is None:
+        raise MvrenderError("no MIDI file given: name one, or give the song's audio with --audio to "
+                            "transcribe its drums", field="midi")
+    if req.no_audio:
+        raise MvrenderError("without a MIDI file the drums are transcribed from --audio, which --no-audio "
+                            "leaves out of the video; render the transcribed MIDI with --no-audio instead",
+                            field="--no-audio")
+    audio = Path(req.audio)
+    output, work_dir = _output_paths(replace(req, midi=Path(f"{audio.stem}.mid")), config_of(req))
+    check_writable(output, work_dir)
+    done = cached_transcription(audio, work_dir / TRANSCRIBED_NAME, quiet=req.quiet)
+    return replace(req, midi=done.midi, output=output, work_dir=work_dir), done
 
 
 # -- stage 1: the song ----------------------------------------------------------------------------------

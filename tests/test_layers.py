@@ -76,3 +76,25 @@ def test_only_the_cli_imports_the_studio():
                  if p.parent.name != "studio" and p.name != "cli.py"
                  and any(m.startswith("mvrender.studio") for m, _ in _imports(p))]
     assert not offenders, f"the studio is a front end: {offenders}"
+
+
+ALLOWED_FROM_VIDEO_FOR_TRANSCRIPTION = {"mvrender.video.ffmpeg", "mvrender.video.synth"}
+
+
+@pytest.mark.parametrize("path", _modules("transcribe"), ids=lambda p: p.name)
+def test_transcription_sits_beside_video_and_takes_only_decoding_and_the_synth_voices(path):
+    """transcribe/ turns audio into a MIDI file: from video/ it takes the audio decoding and the drum
+    synthesiser (its starting templates); nothing from animation/, scene/, the pipeline or the CLI."""
+    for module, _ in _imports(path):
+        if module.startswith("mvrender.video"):
+            assert module in ALLOWED_FROM_VIDEO_FOR_TRANSCRIPTION, f"{path.name} imports {module}"
+        bad = module.startswith(("mvrender.animation", "mvrender.scene", "mvrender.pipeline", "mvrender.cli",
+                                 "mvrender.studio", "mvrender.export"))
+        assert not bad, f"{path.name} imports {module}"
+
+
+def test_only_the_pipeline_and_the_cli_import_the_transcription():
+    offenders = [p.relative_to(PACKAGE) for p in PACKAGE.rglob("*.py")
+                 if p.parent.name != "transcribe" and p.name not in ("cli.py", "pipeline.py")
+                 and any(m.startswith("mvrender.transcribe") for m, _ in _imports(p))]
+    assert not offenders, f"the transcription is a stage before the song is read: {offenders}"

@@ -1,0 +1,113 @@
+"""Audio → drum part: the steps of the transcription, in order.
+
+    part = transcribe(samples, sample_rate)      # a DrumPart: hits (seconds, GM notes, velocities), beats
+    part = transcribe_file(Path("song.wav"), Path("drums.mid"))   # decoded, transcribed, written
+
+1. the band spectrogram of the percussive part (spectrum.py), 2. NMF with drum templates adapted to the
+song (nmf.py, pieces.py), 3. hits from the activations with their notes and velocities (hits.py),
+4. the beats and the bar (beats.py), 5. the MIDI file (smf.py).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mvrender.errors import AudioError
+from mvrender.transcribe import beats as beat_tracking
+from mvrender.transcribe import hits as hit_picking
+from mvrender.transcribe import smf
+from mvrender.transcribe.nmf import N_ITER, factorise
+from mvrender.transcribe.pieces import PIECES, templates
+from mvrender.transcribe.spectrum import HOP, SAMPLE_RATE, BandSpectrogram
+
+METHOD = "nmf-1"          # named in every transcription's MIDI file: a new method makes old caches stale
+SILENCE_DBFS = -60.0      # audio whose peak is below this has nothing to transcribe
+FAMILIES = (("hihat", "hihat_open"),)    # pieces one stroke cannot sound together
+
+
+@dataclass(frozen=True)
+class DrumPart:
+    """A transcription. times_s (N,) float64 ascending; notes (N,) int GM drum notes; velocities (N,) int
+    1..127; beats (B,) float64 seconds; phase: beats[phase::4] start the bars; duration_s of the audio."""
+
+    times_s: np.ndarray
+    notes: np.ndarray
+    velocities: np.ndarray
+    beats: np.ndarray
+    phase: int
+    duration_s: float
+
+    @property
+    def bpm(self) -> float:
+        return 60.0 / float(np.median(np.diff(self.beats))) if self.beats.size >= 2 else 0.0
+
+    def counts(self) -> dict[int, int]:
+        return dict(sorted(Counter(int(n) for n in self.notes).items()))
+
+
+def transcribe(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress: tqdm | None = None) -> DrumPart:
+    """The drum part of ``samples`` (N,) float mono at ``sample_rate`` Hz (44.1 kHz expected).
+    ``progress`` is advanced by the frames of the spectrogram and then by the NMF iterations."""
+    x = np.nan_to_num(np.asarray(samples, dtype=np.float32))
+    step = progress.update if progress is not None else None
+    bands = BandSpectrogram.of(x, sample_rate, progress=step)
+    frame_s = bands.hop / bands.sample_rate
+    _, h = factorise(bands.v, templates(int(sample_rate)), progress=step)
+    hits = hit_picking.pick_hits(h, float(np.percentile(bands.v.sum(axis=0), 99.5)))
+    louds = hit_picking.loud_levels(h)
+    for family in FAMILIES:
+        hits = hit_picking.merge_family(hits, {i for i, p in enumerate(PIECES) if p.name in family}, louds)
+    notes = hit_picking.notes(hits, bands.raw, frame_s)
+    vel = hit_picking.velocities(hits)
+    times = np.maximum(hits[:, 0], 0.0) * frame_s
+    weights = np.array([p.beat_weight for p in PIECES])
+    beats = beat_tracking.track_beats(beat_tracking.envelope(h, louds, weights), frame_s)
+    beats = beats[beats > 0.0]
+    kicks = times[notes == PIECES[0].note]
+    phase = beat_tracking.bar_phase(beats, kicks)
+    return DrumPart(times_s=times, notes=notes, velocities=vel, beats=beats, phase=phase,
+                    duration_s=x.size / float(sample_rate))
+
+
+def audio_digest(path: Path) -> str:
+    """sha256 of the audio file's bytes (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def source_text(path: Path) -> str:
+    """What a transcription of ``path`` records as its source: the method and the audio's sha256."""
+    return f"{METHOD} of {Path(path).name} sha256 {audio_digest(path)}"
+
+
+def transcribe_file(audio: Path, output: Path, quiet: bool = False) -> DrumPart:
+    """Decode ``audio`` (any format the bundled ffmpeg reads), transcribe it and write ``output`` (a MIDI
+    file, atomically). AudioError (nothing written) for audio that will not decode, is silent or holds no
+    drum hit."""
+    from mvrender.video.ffmpeg import decode_audio
+
+    x = decode_audio(audio, SAMPLE_RATE, 1)
+    peak = float(np.max(np.abs(x))) if x.size else 0.0
+    if peak <= 10 ** (SILENCE_DBFS / 20):
+        db = 20 * np.log10(max(peak, 1e-12))
+        raise AudioError(f"is silent (peak {db:.0f} dBFS): no drums to transcribe", path=audio)
+    n_frames = 1 + x.size // HOP
+    with tqdm(total=n_frames + N_ITER, desc=f"transcribing {Path(audio).name}", unit="step",
+              disable=quiet, leave=False) as bar:
+        part = transcribe(x, SAMPLE_RATE, progress=bar)
+    if part.times_s.size == 0:
+        raise AudioError("no drum hits found in it", path=audio)
+    smf.write_drums(output, part.times_s, part.notes, part.velocities, part.beats, part.phase,
+                    part.duration_s, source_text(audio))
+    return part
+
+

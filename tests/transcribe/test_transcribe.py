@@ -1,0 +1,133 @@
+"""Drum transcription measured on audio nobody here synthesised: a held-out Groove MIDI performance played
+by FluidSynth (tests/transcribe/groove.py), scored with mir_eval's onset F-measure (±50 ms) per class;
+the MIDI file it writes (GM notes on channel 10, velocities, a tempo map on the real beats); bad input."""
+
+from __future__ import annotations
+
+import wave
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from mvrender.animation.kit import load_kit
+from mvrender.animation.midi import read_midi as _read_midi
+from mvrender.cli import main
+from mvrender.transcribe import transcribe_file
+from tests.transcribe.groove import CLASSES, class_of, score
+
+GM_DRUMS = {36, 38, 42, 44, 46, 50, 47, 43, 49, 51}
+
+
+def read_midi(path: Path):
+    kit = load_kit("rock")
+    return _read_midi(path, kit.note_map, td11_overrides=kit.td11)
+
+
+def by_class(part) -> dict[str, np.ndarray]:
+    return {c: part.times_s[[class_of(n) == c for n in part.notes]] for c in CLASSES}
+
+
+@pytest.fixture(scope="module")
+def transcribed(gospel, tmp_path_factory):
+    clip, wav = gospel
+    out = tmp_path_factory.mktemp("tx") / "gospel.mid"
+    return clip, transcribe_file(wav, out, quiet=True), out
+
+
+def test_held_out_groove_alone_f_measure(transcribed):
+    """Measured 0.99 / 0.93 / 0.88 (kick / snare / hi-hat) when this was written."""
+    clip, part, _ = transcribed
+    s = score(clip.reference, by_class(part))
+    for c, floor in (("kick", 0.9), ("snare", 0.85), ("hihat", 0.82)):
+        assert s[c][0] >= floor, f"{c}: F {s[c][0]:.3f} (P {s[c][1]:.3f}, R {s[c][2]:.3f}) < {floor}"
+
+
+def test_held_out_groove_with_accompaniment_f_measure(gospel_mixed, tmp_path):
+    """With a Freedoom song's bass and chords under the drums; measured 0.99 / 0.93 / 0.86."""
+    clip, wav = gospel_mixed
+    s = score(clip.reference, by_class(transcribe_file(wav, tmp_path / "m.mid", quiet=True)))
+    for c in ("kick", "snare", "hihat"):
+        assert s[c][0] >= 0.75, f"{c}: F {s[c][0]:.3f} (P {s[c][1]:.3f}, R {s[c][2]:.3f})"
+
+
+def test_the_beats_are_the_performance_s_beats(transcribed):
+    """The tempo map's beats, as the animation reads them: the groove's 120 bpm (its file's tempo), each
+    beat on one of the performance's kicks or snares (within 50 ms, nine in ten; measured: all)."""
+    clip, part, out = transcribed
+    midi = read_midi(out)
+    beats = np.asarray(midi.beats)
+    np.testing.assert_allclose(beats[np.searchsorted(beats, part.beats[0] - 1e-3):][: len(part.beats)],
+                               part.beats, atol=0.002)
+    beats = beats[(beats > 0.5) & (beats < clip.duration_s - 0.5)]
+    assert 60 / np.median(np.diff(beats)) == pytest.approx(120.0, abs=1.5)
+    hits = np.concatenate([clip.reference["kick"], clip.reference["snare"]])
+    near = np.array([np.min(np.abs(hits - t)) for t in beats])
+    assert np.mean(near < 0.05) >= 0.9, np.round(near, 3)
+
+
+def test_the_midi_file_holds_the_hits_with_their_loudness(transcribed):
+    """GM notes on channel 10 at the hits' times (to the millisecond), and velocities that follow the
+    performance's: rank correlation with the played velocities of the kicks and snares matched."""
+    clip, part, out = transcribed
+    midi = read_midi(out)
+    assert midi.drum_channel == 10 and set(e.note for e in midi.events) <= GM_DRUMS
+    got = np.array(sorted(e.time_s for e in midi.events))
+    np.testing.assert_allclose(got, np.sort(part.times_s), atol=0.0015)
+    pairs = []
+    for t, n, v in zip(part.times_s, part.notes, part.velocities):
+        if n in (36, 38):
+            ref = clip.notes[[class_of(m) == class_of(n) for m in clip.notes[:, 1]]]
+            j = np.argmin(np.abs(ref[:, 0] - t))
+            if abs(ref[j, 0] - t) < 0.03:
+                pairs.append((v, ref[j, 2]))
+    pairs = np.array(pairs)
+    assert len(pairs) >= 60 and stats.spearmanr(pairs[:, 0], pairs[:, 1])[0] >= 0.5
+
+
+def _wav(path: Path, samples: np.ndarray, sr: int = 44100) -> Path:
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(sr)
+        w.writeframes(np.round(np.clip(samples, -1, 1) * 32767).astype("<i2").tobytes())
+    return path
+
+
+@pytest.mark.parametrize("case, message", [
+    ("missing", "audio file not found"),
+    ("not_audio", "cannot decode audio"),
+    ("silent", "is silent"),
+    ("empty", "empty"),
+])
+def test_bad_audio_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, case, message):
+    src = tmp_path / f"{case}.wav"
+    if case == "not_audio":
+        src.write_text("this is not a sound\n" * 50)
+    elif case == "silent":
+        _wav(src, np.zeros(44100))
+    elif case == "empty":
+        src.write_bytes(b"")
+    out = tmp_path / "out" / "drums.mid"
+    assert main(["transcribe", str(src), "-o", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(src) in err and message in err, err
+    assert not out.exists() and not any((tmp_path / "out").glob("*")) if (tmp_path / "out").exists() else True
+
+
+def test_an_output_that_is_not_a_midi_file_is_refused(gospel, tmp_path, capsys):
+    _, wav = gospel
+    assert main(["transcribe", str(wav), "-o", str(tmp_path / "drums.txt"), "--quiet"]) == 2
+    assert "must be a .mid file" in capsys.readouterr().err
+    assert not (tmp_path / "drums.txt").exists()
+
+
+def test_check_audio_reports_the_transcribed_part_and_writes_nothing(gospel, tmp_path, capsys, monkeypatch):
+    _, wav = gospel
+    monkeypatch.chdir(tmp_path)
+    assert main(["check", "--audio", str(wav)]) == 0
+    text = capsys.readouterr().out
+    assert "no MIDI file given; checking the drums transcribed now" in text
+    assert "BASS" in text and "SNARE" in text and "HIHATCLOSED" in text
+    assert not any(tmp_path.iterdir())
