@@ -111,7 +111,7 @@ class PoseBench:
         world = self.world(limb, event_type, a)
         tip, _ = Solver(self.lib.skeleton, self.lib.base).effector(limb, world)
         hit = self.target(table, limb, event_type)
-        return {"matrices": np.round(self.node_matrices(nodes, world[None])[0], 6).tolist(),
+        return {"matrices": np.round(self.node_matrices(nodes, world[None])[0], 6).ravel().tolist(),
                 "tip": tip.round(5).tolist(), "hit": hit.round(5).tolist(),
                 "distance_mm": round(float(np.linalg.norm(tip - hit)) * 1000.0, 2),
                 "collisions": self.collisions(table, limb, event_type, a)}

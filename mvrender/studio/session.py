@@ -6,7 +6,7 @@ stage being edited, and draft stills of the current view.
     studio.chunk(i)                                 # (T, N, 16) float32 node matrices of chunk i
     studio.camera_chunk(i, "auto")                  # (T, 10) float32 camera of a rig over chunk i
     studio.apply({"camera.fov": 40})                # the edits validated (ConfigError) and used
-    studio.render_view(t, position, target, fov)    # a draft path-traced PNG of that view
+    studio.render_view(t, position, target, fov)    # a draft path-traced PNG of that view (draft.py)
 
 Times are seconds of the song; a chunk is CHUNK_S seconds sampled at PAGE_FPS.
 """
@@ -71,6 +71,7 @@ class Studio:
         self._chunks: dict[int, bytes] = {}
         self._cameras: dict[tuple[int, str], bytes] = {}
         self._stagings: dict[str, object] = {}
+        self._draft: tuple[str, object] | None = None      # (the look it was loaded for, DraftRenderer)
         self.poses = PoseBench(song)
         self.audio = self._audio()
         self.duration_s = self._duration()
@@ -235,27 +236,31 @@ class Studio:
             self._stagings.clear()
 
     # -- "Render this frame" -----------------------------------------------------------------------------
-    def render_view(self, time_s: float, position, target, fov: float, size: dict | None = None) -> tuple[
-            bytes, float]:
+    def render_view(self, time_s: float, position, target, fov: float) -> tuple[bytes, float]:
         """(PNG bytes, seconds taken) of a draft path-traced still at ``time_s`` seen from ``position``
-        towards ``target`` (metres) with ``fov`` degrees across the width: the config's look with the
-        camera as one path key, DRAFT's size and samples, no motion blur."""
+        towards ``target`` (metres) with ``fov`` degrees across the width: the edited config's look at
+        DRAFT's size and samples, no motion blur, opaque. The loaded scene is kept for the next click
+        while the look stays the same (draft.DraftRenderer)."""
         from PIL import Image
+
+        from mvrender.studio.draft import DraftRenderer
 
         if not (np.isfinite(time_s) and 0 <= time_s <= self.duration_s + 1.0):
             raise MvrenderError(f"{time_s} is not a time in 0..{self.duration_s:.2f} s", field="time")
-        size = {**DRAFT, **(size or {})}
-        key = {"time": 0.0, "position": list(map(float, position)), "target": list(map(float, target)),
-               "fov": float(fov)}
-        cfg = self.edited_config({"camera.rig": "path", "camera.path": [key],
-                                  "render.width": int(size["width"]), "render.height": int(size["height"]),
-                                  "render.spp": int(size["spp"]), "render.detail": float(size["detail"]),
-                                  "render.motion_blur": 0.0}, "render")
+        if not (np.isfinite(fov) and 1.0 <= fov <= 179.0):
+            raise MvrenderError(f"{fov} is out of range 1..179 degrees", field="fov")
+        cfg = self.edited_config({"render.width": DRAFT["width"], "render.height": DRAFT["height"],
+                                  "render.spp": DRAFT["spp"], "render.detail": DRAFT["detail"],
+                                  "render.motion_blur": 0.0, "output.alpha": False, "output.floor": True},
+                                 "render")
         start = time.perf_counter()
         with self.render_lock:
-            motion = self.song.motion(np.array([float(time_s)]))
-            renderer = pipeline.frame_renderer(self.song, self._staged(cfg), motion, variant=self.req.variant)
-            _, rgb = renderer.render(0)
+            cfg = self._staged(cfg)
+            look = cfg.model_dump_json(exclude={"name": True, "description": True,
+                                                "camera": {"rig", "path", "director"}})
+            if self._draft is None or self._draft[0] != look:
+                self._draft = (look, DraftRenderer(self.song, cfg, self.req.variant))
+            rgb = self._draft[1].render(time_s, position, target, fov)
         buf = BytesIO()
         Image.fromarray(rgb).save(buf, format="PNG")
         return buf.getvalue(), time.perf_counter() - start

@@ -235,3 +235,31 @@ def test_render_this_frame_shows_a_path_traced_still_of_the_same_view(page):
         return (a - a.mean()) / a.std()
 
     assert float(np.mean(coarse(live) * coarse(drawn))) > 0.5
+
+
+# -- lights --------------------------------------------------------------------------------------------------
+def test_lights_edited_in_the_page_save_as_a_stage_that_the_saved_config_names(page, server):
+    from mvrender.config import load_config
+    from mvrender.scene.stage import load_stage
+
+    page.page.click("nav button[data-tab=lights]")
+    radiance = page.page.locator('input[data-key="lights.0.radiance"]')
+    radiance.fill("-1")
+    radiance.dispatch_event("change")
+    page.page.click("nav button[data-tab=save]")
+    page.page.fill("#save-name", "lit")
+    page.page.fill("#save-stage", "lit-stage")
+    page.page.click("#save")
+    assert page.wait_text("#message", "out of range") == \
+        "project/scenes/lit-stage.toml: lights.0.radiance: -1 is out of range >= 0"
+    assert not (server.save_dir / "scenes").exists() or not list((server.save_dir / "scenes").iterdir())
+    page.page.click("nav button[data-tab=lights]")
+    radiance.fill("3.5")
+    radiance.dispatch_event("change")
+    page.page.click("nav button[data-tab=save]")
+    page.page.click("#save")
+    page.wait_text("#message", "saved")
+    cfg = load_config(server.save_dir / "configs" / "lit.toml")
+    assert cfg.stage == "project/scenes/lit-stage.toml"          # as a render from the project names it
+    stage = load_stage(server.root / cfg.stage)
+    assert stage.lights[0].radiance == 3.5 and stage.name == "lit-stage"

@@ -173,24 +173,23 @@ function skin({ mesh, rest }, M) {
 }
 
 function stageLights() {
-  // the stage's area lights as directional lights of the same irradiance at their targets, its spots
+  // an area light (radiance L over an area A) as a spot of intensity L·A on its axis, fading to the sides
+  // like the panel's cosine lobe and with the square of the distance; the stage's spots as they are
   scene.children.filter((o) => o.userData.stage).forEach((o) => { scene.remove(o); o.dispose?.(); });
   const s = info.stage;
-  const add = (light, at) => {
-    light.userData.stage = true; light.target.position.set(...at); scene.add(light, light.target);
+  const add = (light, from, at) => {
+    light.position.set(...from);
+    light.userData.stage = true;
+    light.target.position.set(...at);
+    scene.add(light, light.target);
   };
   for (const l of s.lights || []) {
-    const d = Math.hypot(...l.position.map((p, k) => p - l.target[k]));
-    const e = l.radiance * l.size[0] * l.size[1] / (d * d);
-    const light = new THREE.DirectionalLight(new THREE.Color().setRGB(...l.colour), e);
-    light.position.set(...l.position);
-    add(light, l.target);
+    add(new THREE.SpotLight(new THREE.Color().setRGB(...l.colour), l.radiance * l.size[0] * l.size[1], 0,
+      Math.PI * 0.47, 1, 2), l.position, l.target);
   }
   for (const sp of s.spots || []) {
-    const light = new THREE.SpotLight(new THREE.Color().setRGB(...sp.colour), sp.intensity, 0,
-      sp.cone * Math.PI / 180, 0.3, 2);
-    light.position.set(...sp.position);
-    add(light, sp.target);
+    add(new THREE.SpotLight(new THREE.Color().setRGB(...sp.colour), sp.intensity, 0, sp.cone * Math.PI / 180,
+      0.3, 2), sp.position, sp.target);
   }
   scene.environmentIntensity = 0.25 + 4 * (s.environment || 0);
 }
@@ -206,7 +205,7 @@ async function buildScene() {
   renderer.toneMappingExposure = Math.pow(2, info.config.render?.exposure ?? 0);
   scene = new THREE.Scene();
   scene.background = new THREE.Color(0x101012);
-  if (fast()) scene.add(new THREE.HemisphereLight(0xbfc6d0, 0x3a2a20, 0.8));
+  if (fast()) scene.add(new THREE.HemisphereLight(0xbfc6d0, 0x5a4a40, 0.9));
   else scene.environment = new THREE.PMREMGenerator(renderer).fromScene(new RoomEnvironment(), 0.04).texture;
   buildMeshes(manifest, blob);
   stageLights();
@@ -447,8 +446,12 @@ function fillLights() {
     const fs = document.createElement("fieldset");
     fs.innerHTML = `<legend>${l.name}</legend>`;
     fs.append(field("radiance", `lights.${i}.radiance`, l.radiance));
-    ["x", "y", "z"].forEach((a, k) => fs.append(field(`position ${a}`, `lights.${i}.position.${k}`, l.position[k])));
-    ["r", "g", "b"].forEach((a, k) => fs.append(field(`colour ${a}`, `lights.${i}.colour.${k}`, l.colour[k], 0.05)));
+    for (const [what, step] of [["position", 0.1], ["target", 0.1], ["colour", 0.05]]) {
+      const row = document.createElement("div");
+      row.className = "triple";
+      row.append(what, ...l[what].map((v, k) => field("", `lights.${i}.${what}.${k}`, v, step)));
+      fs.append(row);
+    }
     box.append(fs);
   });
   const cues = info.config.cues || {};
