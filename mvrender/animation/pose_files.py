@@ -32,6 +32,7 @@ from mvrender.animation.poses import (
     chain_of,
     skeleton_for,
     solve_library,
+    solve_pose,
 )
 from mvrender.animation.skeleton import Proportions
 from mvrender.errors import KitError
@@ -273,16 +274,20 @@ def edit_pose(kit: Kit, profile, table: str, limb: str, event_type: str, angles:
 
 
 def revert_pose(kit: Kit, profile, table: str, limb: str, event_type: str) -> Path:
-    """Undo a hand edit: the pose of (table, limb, event type) is solved again (the library's other hand
-    edits kept) and stored. Returns the library's file."""
+    """Undo a hand edit: the pose of (table, limb, event type) solved again (``poses.solve_pose``, as a
+    full solve would) and stored in the library's file, no longer marked as edited. Returns the file."""
     path = library_file(kit, profile)
-    if path is not None:
-        doc, _ = read_library_file(path)
-        entry = _entry(doc, path, table, limb, event_type)
-        rows = [[float(x) for x in entry[j]] for j in chain_of(limb)]
-        _rewrite_entry(path, table, limb, event_type, rows, _angles_hash(rows))
-    pose_library(kit, profile, resolve=True)
-    return library_file(kit, profile) or path
+    if path is None:
+        pose_library(kit, profile)
+        path = library_file(kit, profile)
+    doc, _ = read_library_file(path)
+    _entry(doc, path, table, limb, event_type)
+    _, proportions, grips, height = _profile_terms(profile)
+    down, up = solve_pose(kit, limb, event_type, proportions, height, grips)
+    pose = down if table == "down" else up
+    rows = [[round(float(x), 5) for x in row] for row in pose.angles]
+    _rewrite_entry(path, table, limb, event_type, rows, _angles_hash(rows), error_mm=pose.error * 1000.0)
+    return path
 
 
 def _entry(doc: dict | None, path: Path, table: str, limb: str, event_type: str) -> dict:
@@ -293,8 +298,9 @@ def _entry(doc: dict | None, path: Path, table: str, limb: str, event_type: str)
 
 
 def _rewrite_entry(path: Path, table: str, limb: str, event_type: str, rows: list[list[float]],
-                   solved: str) -> None:
-    """The file at ``path`` again with one entry's angles ``rows`` and its ``solved`` mark."""
+                   solved: str, error_mm: float | None = None) -> None:
+    """The file at ``path`` again with one entry's angles ``rows``, its ``solved`` mark (and its contact
+    error, mm)."""
     doc, _ = read_library_file(path)
     entry = _entry(doc, path, table, limb, event_type)
     chain = chain_of(limb)
@@ -304,4 +310,6 @@ def _rewrite_entry(path: Path, table: str, limb: str, event_type: str, rows: lis
     for joint, row in zip(chain, rows):
         entry[joint] = row
     entry["solved"] = solved
+    if error_mm is not None:
+        entry["error_mm"] = round(float(error_mm), 4)
     write_text_atomic(path, _dump(doc))

@@ -548,42 +548,67 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
     solver = Solver(sk, base, kit_obstacles(kit, sk, base))
     lib = PoseLibrary(skeleton=sk, base=base)
     world0 = solver.world(base)
-    arm_w = np.array([1.5, 1.0, 0.4, 0.15])      # clavicle, shoulder, elbow, wrist: cost of moving
-    up_w = np.array([6.0, 3.0, 1.0, 0.08])        # UP: wrist-led
     for t, ev in kit.events.items():
         for limb in ev.limbs:
-            if limb in ("L", "R"):
-                shoulder = world0[sk.index(f"shoulder.{limb}"), :3, 3]
-                target = kit.hit_point(t)
-                d = _stick_direction(kit, t, shoulder)
-                piece = kit.events[t].piece
-                down = solver.solve(limb, target, d, base, base, arm_w, target_piece=piece)
-                up_start = base.copy()
-                up_start[lib.chain_indices(limb)] = down.angles
-                up_target = target + kit.hit_normal(t) * stroke_height
-                d_up = _stick_direction(kit, t, shoulder, extra_up=UP_EXTRA_ANGLE)
-                up = solver.solve(limb, up_target, d_up, up_start, up_start, up_w, dir_weight=0.6,
-                                  target_piece=piece)
-            else:
-                found = _pedal_of(kit, t, limb)
-                if found is None:
-                    continue
-                pedal_name, _ = found
-                board_dir = rotation_x(FOOTBOARD_DOWN_DEG) @ np.array([0.0, -0.35, -1.0])
-                board_dir /= np.linalg.norm(board_dir)
-                leg_w = np.array([1.0, 0.5, 0.2])
-                down = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_DOWN_DEG), board_dir,
-                                    base, base, leg_w, dir_weight=1.0, target_piece=kit.events[t].piece)
-                start = base.copy()
-                start[lib.chain_indices(limb)] = down.angles
-                up = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_UP_DEG, FOOT_LIFT),
-                                  board_dir, start, start, leg_w, dir_weight=1.0,
-                                  target_piece=kit.events[t].piece)
+            pair = _solve_pair(solver, kit, t, limb, stroke_height)
+            if pair is None:
+                continue
+            down, up = pair
             lib.down[(limb, t)] = _kept(solver, keep, "down", limb, t, down, base) or down
             lib.up[(limb, t)] = _kept(solver, keep, "up", limb, t, up, base) or up
         lib.head[t] = look_at_angles(sk, base, world0, kit.hit_point(t))
     _set_idle(lib)
     return lib
+
+
+def solve_pose(kit: Kit, limb: str, event_type: str, proportions: Proportions | None = None,
+               stroke_height: float = STROKE_HEIGHT,
+               grips: dict[str, str] | None = None) -> tuple[Pose, Pose]:
+    """The DOWN and UP poses of one (limb, event type), solved as ``solve_library`` solves them (a hand
+    edit reverted). KeyError when the kit has no such pose."""
+    if event_type not in kit.events or limb not in kit.events[event_type].limbs:
+        raise KeyError(f"{kit.name} has no pose for limb {limb} and {event_type}")
+    sk = skeleton_for(kit, proportions, grips)
+    base = base_angles(sk)
+    pair = _solve_pair(Solver(sk, base, kit_obstacles(kit, sk, base)), kit, event_type, limb, stroke_height)
+    if pair is None:
+        raise KeyError(f"{kit.name} has no pedal for limb {limb} and {event_type}")
+    return pair
+
+
+def _solve_pair(solver: "Solver", kit: Kit, t: str, limb: str,
+                stroke_height: float) -> tuple[Pose, Pose] | None:
+    """(DOWN, UP) poses of ``limb`` for event type ``t``; None for a foot with no pedal for it."""
+    sk, base = solver.sk, solver.base
+    chain = [sk.index(n) for n in chain_of(limb)]
+    piece = kit.events[t].piece
+    if limb in ("L", "R"):
+        arm_w = np.array([1.5, 1.0, 0.4, 0.15])      # clavicle, shoulder, elbow, wrist: cost of moving
+        up_w = np.array([6.0, 3.0, 1.0, 0.08])        # UP: wrist-led
+        shoulder = solver.world(base)[sk.index(f"shoulder.{limb}"), :3, 3]
+        target = kit.hit_point(t)
+        d = _stick_direction(kit, t, shoulder)
+        down = solver.solve(limb, target, d, base, base, arm_w, target_piece=piece)
+        up_start = base.copy()
+        up_start[chain] = down.angles
+        up_target = target + kit.hit_normal(t) * stroke_height
+        d_up = _stick_direction(kit, t, shoulder, extra_up=UP_EXTRA_ANGLE)
+        up = solver.solve(limb, up_target, d_up, up_start, up_start, up_w, dir_weight=0.6, target_piece=piece)
+        return down, up
+    found = _pedal_of(kit, t, limb)
+    if found is None:
+        return None
+    pedal_name, _ = found
+    board_dir = rotation_x(FOOTBOARD_DOWN_DEG) @ np.array([0.0, -0.35, -1.0])
+    board_dir /= np.linalg.norm(board_dir)
+    leg_w = np.array([1.0, 0.5, 0.2])
+    down = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_DOWN_DEG), board_dir,
+                        base, base, leg_w, dir_weight=1.0, target_piece=piece)
+    start = base.copy()
+    start[chain] = down.angles
+    up = solver.solve(limb, _footboard_point(kit, pedal_name, FOOTBOARD_UP_DEG, FOOT_LIFT),
+                      board_dir, start, start, leg_w, dir_weight=1.0, target_piece=piece)
+    return down, up
 
 
 def _kept(solver: "Solver", keep: dict, table: str, limb: str, t: str, solved: Pose, base: np.ndarray):

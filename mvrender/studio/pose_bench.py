@@ -166,7 +166,7 @@ class PoseBench:
         return path
 
     def revert(self, table: str, limb: str, event_type: str):
-        """Solve the pose again (the other hand edits kept), store it and play it. Returns the file."""
+        """Solve the pose again (as the library's solve does), store it and play it. Returns the file."""
         self.pose(table, limb, event_type)
         path = revert_pose(self.song.kit, self.song.profile, table, limb, event_type)
         self._reload()

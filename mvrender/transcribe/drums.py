@@ -25,10 +25,12 @@ from mvrender.transcribe import smf
 from mvrender.transcribe.nmf import N_ITER, factorise
 from mvrender.transcribe.pieces import PIECES, templates
 from mvrender.transcribe.spectrum import HOP, SAMPLE_RATE, BandSpectrogram
+from mvrender.video.onsets import detect_onsets
 
 METHOD = "nmf-1"          # named in every transcription's MIDI file: a new method makes old caches stale
 SILENCE_DBFS = -60.0      # audio whose peak is below this has nothing to transcribe
 FAMILIES = (("hihat", "hihat_open"),)    # pieces one stroke cannot sound together
+SNAP_BEFORE_S, SNAP_AFTER_S = 0.03, 0.015  # a hit moves onto a sound's start this far before/after it
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ def transcribe(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress: tq
         hits = hit_picking.merge_family(hits, {i for i, p in enumerate(PIECES) if p.name in family}, louds)
     notes = hit_picking.notes(hits, bands.raw, frame_s)
     vel = hit_picking.velocities(hits)
-    times = np.maximum(hits[:, 0], 0.0) * frame_s
+    times = snap(np.maximum(hits[:, 0], 0.0) * frame_s, detect_onsets(x, int(sample_rate)))
     weights = np.array([p.beat_weight for p in PIECES])
     beats = beat_tracking.track_beats(beat_tracking.envelope(h, louds, weights), frame_s)
     beats = beats[beats > 0.0]
@@ -73,6 +75,23 @@ def transcribe(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress: tq
     phase = beat_tracking.bar_phase(beats, kicks)
     return DrumPart(times_s=times, notes=notes, velocities=vel, beats=beats, phase=phase,
                     duration_s=x.size / float(sample_rate))
+
+
+def snap(times: np.ndarray, onsets: np.ndarray, before_s: float = SNAP_BEFORE_S,
+         after_s: float = SNAP_AFTER_S) -> np.ndarray:
+    """``times`` (N,) s moved onto the nearest of ``onsets`` (sample-accurate sound starts, ascending)
+    within [t - before_s, t + after_s]; a time with none there stays. The activations' frames are 10 ms
+    apart and a hi-hat's activation peaks late: the broadband onset is where its sound starts."""
+    t = np.asarray(times, dtype=np.float64)
+    if not onsets.size or not t.size:
+        return t
+    i = np.clip(np.searchsorted(onsets, t), 1, onsets.size - 1) if onsets.size > 1 else np.zeros(t.size, int)
+    cands = np.stack([onsets[np.maximum(i - 1, 0)], onsets[i]])
+    d = cands - t[None, :]
+    ok = (d >= -before_s) & (d <= after_s)
+    best = np.where(ok, np.abs(d), np.inf).argmin(axis=0)
+    pick = cands[best, np.arange(t.size)]
+    return np.where(ok.any(axis=0), pick, t)
 
 
 def audio_digest(path: Path) -> str:

@@ -162,7 +162,7 @@ def _first_hit(server, limb: str, kind: str) -> float:
     return next(e["t"] for e in info["events"] if e["limb"] == limb and e["type"] == kind)
 
 
-def test_a_pose_edit_saved_from_the_page_changes_the_pose_file_and_the_still(page, server):
+def test_a_pose_edit_saved_from_the_page_changes_the_pose_file_and_the_still_and_reverts(page, server):
     t = _first_hit(server, "R", "SNARE")
     before_still = server.root / "before.png"
     r = server.mvrender("still", SONG, "--time", t, "--profile", server.profile, *TINY, "-o", before_still)
@@ -191,6 +191,14 @@ def test_a_pose_edit_saved_from_the_page_changes_the_pose_file_and_the_still(pag
     assert r.returncode == 0, r.stderr
     diff = np.abs(np.asarray(Image.open(before_still), float) - np.asarray(Image.open(after_still), float))
     assert diff.mean() > 0.5                                      # the arm is elsewhere in the render
+    page.page.click("#pose-revert")                               # and back to the solved pose
+    page.wait_text("#message", "reverted in")
+    reverted = tomllib.loads(server.pose_file.read_text())["down"]["R.SNARE"]
+    solved = tomllib.loads(before)["down"]["R.SNARE"]
+    assert reverted["solved"] == solved["solved"] != "edited"
+    for joint in ("clavicle.R", "shoulder.R", "elbow.R", "wrist.R"):
+        np.testing.assert_allclose(reverted[joint], solved[joint], atol=1e-3)
+    page.page.wait_for_function("window.studio.lastPose.distance_mm < 1")
 
 
 def test_the_pose_editor_reports_collisions_and_follows_a_dragged_tip(server):
