@@ -78,7 +78,8 @@ def test_only_the_cli_imports_the_studio():
     assert not offenders, f"the studio is a front end: {offenders}"
 
 
-ALLOWED_FROM_VIDEO_FOR_TRANSCRIPTION = {"mvrender.video.ffmpeg", "mvrender.video.synth", "mvrender.video.onsets"}
+ALLOWED_FROM_VIDEO_FOR_TRANSCRIPTION = {"mvrender.video.ffmpeg", "mvrender.video.synth",
+                                        "mvrender.video.onsets"}
 
 
 @pytest.mark.parametrize("path", _modules("transcribe"), ids=lambda p: p.name)

@@ -63,8 +63,8 @@ def test_render_with_only_audio_transcribes_first_and_is_in_sync(song, tmp_path)
 
     # the same command again: the transcription and the frames are reused
     stamps = {p.name: p.stat().st_mtime_ns for p in [midi, *work.glob("[0-9]*.png")]}
-    r = mvrender("render", "--audio", song, "-o", out, "--work-dir", work, "--frames", f"0:{FRAMES}", "--force",
-                 *TINY)
+    r = mvrender("render", "--audio", song, "-o", out, "--work-dir", work, "--frames", f"0:{FRAMES}",
+                 "--force", *TINY)
     assert r.returncode == 0, r.stderr
     assert "using the drums transcribed earlier" in r.stdout
     assert {p.name: p.stat().st_mtime_ns for p in [midi, *work.glob("[0-9]*.png")]} == stamps
