@@ -85,8 +85,9 @@ class Track:
 
 @dataclass
 class Skin:
-    """The human's skin: ``joints`` node indices (B,), ``inverse_bind`` (B, 4, 4) world⁻¹ of each at the
-    bind pose (the mesh's vertices are given in that pose, world frame), ``root`` the skeleton's root;
+    """The human's skin: ``joints`` node indices (B,): every node of its skeleton (our joints and the skin
+    bones), parents first; ``inverse_bind`` (B, 4, 4) world⁻¹ of each at the bind pose (the mesh's
+    vertices are given in that pose, world frame); ``root`` the skeleton's root;
     ``bind_world``: {node: (4, 4) world transform in the bind pose} for every node of the skeleton (the
     joints and the skin bones)."""
 
@@ -317,16 +318,20 @@ def _human(out: ExportScene, parts: SceneParts, skeleton, motion: Motion, joint_
         local = np.linalg.inv(world[:, j]) @ bones[:, b]
         joints.append(_animated(out, f"{joint}~twist{share:.2f}", joint_nodes[joint], local,
                                 {"kind": "skin bone", "joint": joint, "twist_share": float(share)}))
+    bind = {joint_nodes[n]: body.bind_world[j] for j, n in enumerate(body.skeleton.names)}
+    bind.update({node: np.linalg.inv(m) for node, m in zip(joints, body.bind_inverse)})
+    # every node of the skeleton is a joint of the skin (those no vertex follows too), each with its bind
+    # pose: an importer then rebuilds the whole rest pose from the bind matrices alone
+    nodes = sorted(bind)
+    index = np.array([nodes.index(n) for n in joints], dtype=np.uint16)     # skin bone → skin joint
     prims = []
     for g in groups:
         mat = _material(out, g.name, g.bsdf)
         ids = g.vertex_ids
         prims.append(Primitive(mat, body.rest_vertices[ids], body.rest_normals[ids], g.faces,
-                               body.bones[ids].astype(np.uint16), body.weights[ids].astype(np.float32)))
+                               index[body.bones[ids]], body.weights[ids].astype(np.float32)))
     out.meshes.append(Mesh("human", prims))
-    bind = {joint_nodes[n]: body.bind_world[j] for j, n in enumerate(body.skeleton.names)}
-    bind.update({node: np.linalg.inv(m) for node, m in zip(joints, body.bind_inverse)})
-    out.skins.append(Skin("human", joints, body.bind_inverse.astype(np.float64),
+    out.skins.append(Skin("human", nodes, np.stack([np.linalg.inv(bind[n]) for n in nodes]),
                           joint_nodes[skeleton.joints[0].name], bind))
     out.add_node(Node("human", None, np.eye(4), mesh=len(out.meshes) - 1, skin=len(out.skins) - 1))
 

@@ -185,7 +185,7 @@ class _Writer:
             rot_attr.Set(Vt.QuatfArray([Gf.Quatf(float(q[3]), float(q[0]), float(q[1]), float(q[2]))
                                         for q in (r.rotation[k] for r in rows)]), code)
         UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
-        order = np.array([nodes.index(n) for n in skin.joints], dtype=np.int32)
+        order = np.array([nodes.index(n) for n in skin.joints], dtype=np.int32)    # skin joint → Skeleton
         owner = next(n for n in sc.nodes if n.skin == index)
         mesh = sc.meshes[owner.mesh]
         for k, p in enumerate(mesh.primitives):

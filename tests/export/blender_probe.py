@@ -4,9 +4,10 @@ objects and bones are at given times.
 
     python blender_probe.py FORMAT FILE FPS QUERY.json OUT.json
 
-QUERY: {"times": [s…], "objects": [name…], "bone_tails": [[armature, bone]…]}; OUT: the scene's frame
-rate and range, the imported objects' names, and per time the objects' ``matrix_world`` (4×4, Blender's
-Z-up world) and the bones' posed tails (world).
+QUERY: {"times": [s…], "objects": [name…], "bone_tails": [[armature, bone]…], "meshes": prefix}; OUT:
+the scene's frame rate and range, the imported objects' names, and per time the objects' ``matrix_world``
+(4×4, Blender's Z-up world), the bones' posed tails (world) and the deformed world vertices of the mesh
+objects named ``prefix…``.
 """
 
 import json
@@ -44,6 +45,19 @@ def _frame_range() -> tuple[float, float]:
     return lo, hi
 
 
+def _evaluated_vertices(prefix: str) -> list:
+    """The world vertices (V, 3) of every mesh object whose name starts with ``prefix``, as deformed now
+    (the armature's skin applied), concatenated."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    out = []
+    for obj in bpy.data.objects:
+        if obj.type == "MESH" and obj.name.startswith(prefix):
+            ev = obj.evaluated_get(depsgraph)
+            m = ev.matrix_world
+            out += [list(m @ v.co) for v in ev.data.vertices]
+    return out
+
+
 def main() -> None:
     fmt, path, fps, query, out = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4], sys.argv[5]
     with open(query) as f:
@@ -66,6 +80,8 @@ def main() -> None:
         for name in q.get("objects", []):
             obj = bpy.data.objects.get(name)
             sample["objects"][name] = None if obj is None else [list(r) for r in obj.matrix_world]
+        if q.get("meshes"):
+            sample["meshes"] = _evaluated_vertices(q["meshes"])
         for arm_name, bone in q.get("bone_tails", []):
             arm = bpy.data.objects[arm_name]
             sample["bone_tails"].append(list(arm.matrix_world @ arm.pose.bones[bone].tail))

@@ -96,7 +96,7 @@ def validate_gltf(path: Path) -> dict:
     return json.loads(r.stdout)
 
 
-def blender_probe(fmt: str, path: Path, fps: float, times, objects=(), bone_tails=()) -> dict:
+def blender_probe(fmt: str, path: Path, fps: float, times, objects=(), bone_tails=(), meshes=None) -> dict:
     """Import ``path`` into Blender (a subprocess of the bpy venv: its numpy and USD are its own) and
     read where ``objects`` and the bones' tails are at ``times``; see blender_probe.py."""
     if not BLENDER_PYTHON.exists():
@@ -104,7 +104,7 @@ def blender_probe(fmt: str, path: Path, fps: float, times, objects=(), bone_tail
     query = path.with_name(path.name + ".query.json")
     out = path.with_name(path.name + ".probe.json")
     query.write_text(json.dumps({"times": [float(t) for t in times], "objects": list(objects),
-                                 "bone_tails": [list(b) for b in bone_tails]}))
+                                 "bone_tails": [list(b) for b in bone_tails], "meshes": meshes}))
     r = subprocess.run([str(BLENDER_PYTHON), str(HERE / "blender_probe.py"), fmt, str(path), repr(float(fps)),
                         str(query), str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]

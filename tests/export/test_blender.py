@@ -74,3 +74,29 @@ def test_blender_imports_the_bvh_at_its_frame_rate_and_the_stick_tips_are_ours(e
         got = np.array([ours_from_blender(s["bone_tails"][k]) for s in report["samples"]])
         err = np.linalg.norm(got - motion.site(f"stick_tip.{side}"), axis=1)
         assert err.max() < TOLERANCE_M, (side, err.max())
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".usda"])
+def test_blender_skins_the_human_as_the_export_says(exports, midi, suffix):
+    """Blender's deformed human is the linear blend of the exported skin bones (within 1 mm, as point
+    sets); against our dual quaternion skin it differs by a few centimetres at most where a joint bends."""
+    from scipy.spatial import cKDTree
+
+    from mvrender.scene.human import HumanBody
+
+    out, res = exports[suffix]
+    song = read_song(Request(midi=midi))
+    times = np.array([e.time_s for e in song.reading.performance.events])[[2, 7]]
+    report = blender_probe("gltf" if suffix == ".glb" else "usd", out, res.fps, times, meshes="human")
+    body = HumanBody(song.library.skeleton)
+    motion = song.motion(times)
+    order = [list(motion.joint_names).index(n) for n in body.skeleton.names]
+    v = body.rest_vertices.astype(np.float64)
+    for f, sample in enumerate(report["samples"]):
+        got = np.array([ours_from_blender(p) for p in sample["meshes"]])
+        T = body.transforms(motion.joint_world[f, order].astype(np.float64))[body.bones]     # (V, 4, 4, 4)
+        linear = np.einsum("vk,vkij,vj->vi", body.weights, T[..., :3, :3], v) \
+            + np.einsum("vk,vki->vi", body.weights, T[..., :3, 3])
+        assert len(got) >= len(v)
+        assert cKDTree(got).query(linear)[0].max() < TOLERANCE_M
+        assert cKDTree(got).query(body.pose(motion.joint_world[f, order])[0])[0].max() < 0.04

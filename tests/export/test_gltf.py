@@ -13,6 +13,7 @@ from mvrender.export.pbr import pbr_of
 from mvrender.export.scene_data import SAME_TIME_S, sample_times
 from mvrender.pipeline import Request, config_of, export, read_song, shot_list
 from mvrender.resources import data_dir
+from mvrender.scene.human import load_asset
 from mvrender.scene.materials import MATERIALS
 from tests.export.conftest import groove_midi, validate_gltf
 
@@ -61,7 +62,8 @@ def test_every_moving_part_is_keyed_at_every_frame_and_event(exports, midi):
     scene = doc.scenes[0].extras
     assert scene["fps"] == 60.0 and scene["frame_count"] == res.frames
     assert len(scene["events"]) == len(events)
-    assert doc.skins and len(doc.skins[0].joints) == 23                # the human's skin bones
+    partial = int(np.sum(load_asset()["bone_twist"] < 1.0))     # skin bones with a share of a twist
+    assert doc.skins and len(doc.skins[0].joints) == len(motion.joint_names) + partial
 
 
 def test_sample_times_hold_every_frame_and_every_event_once():
