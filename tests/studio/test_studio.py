@@ -217,6 +217,12 @@ def test_the_pose_editor_reports_collisions_and_follows_a_dragged_tip(server):
     status, sunk = _request(server, "POST", "/api/pose/eval", {**body, "angles": moved["angles"]})
     assert np.linalg.norm(np.subtract(sunk["tip"], target)) < 0.005       # the IK followed the tip
     assert "stick.L / snare" in sunk["collisions"]                        # and the stick went through
+    up = next(p for p in info["poses"] if (p["table"], p["limb"], p["type"]) == ("up", "L", "HIHATCLOSED"))
+    status, loop = _request(server, "POST", "/api/pose/loop", {"limb": "L", "type": "HIHATCLOSED",
+                                                               "down": entry["angles"], "up": up["angles"]})
+    frames = np.frombuffer(loop, "<f4").reshape(36, info["nodes"], 16)     # a stroke: UP → DOWN → UP
+    moved = np.abs(frames - frames[0]).max(axis=(1, 2))
+    assert status == 200 and moved[0] == 0 and moved[18] == moved.max() > 0.01
     out_of_limits = [row[:] for row in entry["angles"]]
     out_of_limits[2][0] = 400.0
     status, refused = _request(server, "POST", "/api/pose/eval", {**body, "angles": out_of_limits})

@@ -8,7 +8,7 @@ import { OrbitControls, RoomEnvironment, TransformControls } from "three";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
-const studio = { ready: false, frames: 0, renders: [], errors: [] };
+const studio = { ready: false, frames: 0, renders: [], errors: [], version: 0 };   // version: a scene edit
 window.studio = studio;
 
 let info, nodes, renderer, scene, camera, orbit, drag, audio;
@@ -192,6 +192,7 @@ function stageLights() {
       0.3, 2), sp.position, sp.target);
   }
   scene.environmentIntensity = 0.25 + 4 * (s.environment || 0);
+  studio.version++;
 }
 
 async function buildScene() {
@@ -214,6 +215,7 @@ async function buildScene() {
   orbit.enabled = false;
   drag = new TransformControls(camera, renderer.domElement);
   drag.addEventListener("dragging-changed", (e) => { orbit.enabled = !e.value; if (!e.value) poseFollow(); });
+  drag.addEventListener("change", () => { studio.version++; });
   scene.add(drag.getHelper());
   for (const [name, colour] of [["tip", 0x44ddff], ["hit", 0xff4444]]) {
     markers[name] = new THREE.Mesh(new THREE.SphereGeometry(0.012, 12, 8),
@@ -233,6 +235,7 @@ function sizeCanvas() {
   const scale = renderer.getPixelRatio();
   if (renderer.domElement.width !== Math.round(w * scale) || renderer.domElement.height !== Math.round(h * scale)) {
     renderer.setSize(w, h, false);
+    studio.version++;
     camera.aspect = w / h;
     camera.updateProjectionMatrix();
   }
@@ -260,26 +263,34 @@ function setFov(fovX) {          // Mitsuba's fov is across the width; three.js'
   camera.userData.fovX = fovX;
 }
 
+let drawn = "";      // what the last drawn frame showed: a paused, unchanged view is not drawn again
+let posedAt = null;  // the song time the drummer was last posed at (null: pose it again)
+
 function frame() {
   requestAnimationFrame(frame);
   sizeCanvas();
   const t = songTime();
   keepLoop(t);
+  let moving = !audio.paused || (pose.on && pose.loop !== null);
   if (pose.on && pose.loop) {
     const n = pose.loop.length / (nodes.length * 16);
     setNodes(pose.loop, (Math.floor((performance.now() - pose.loopStart) / 1000 * 50) % n) * nodes.length * 16);
-  } else if (!pose.on) {
+  } else if (!pose.on && posedAt !== t) {
     const m = motionAt(t);
-    if (m) setNodes(m);
+    if (m) { setNodes(m); posedAt = t; studio.version++; } else moving = true;   // loading: try again
   }
   if (viewMode === "rig") {
     const c = cameraAt(t);
-    if (c) setCamera(c);
+    if (c) setCamera(c); else moving = true;
   } else {
     orbit.update();
   }
-  renderer.render(scene, camera);
-  studio.frames++;
+  const state = `${t}|${camera.matrixWorld.elements.join(",")}|${camera.fov}|${studio.version}`;
+  if (moving || state !== drawn) {
+    renderer.render(scene, camera);
+    studio.frames++;
+    drawn = state;
+  }
   $("clock").textContent = clockText(t);
   drawTimeline(t);
 }
@@ -515,7 +526,7 @@ async function poseEval() {
   pose.busy = true;
   try {
     const r = await (await api("/api/pose/eval", poseBody())).json();
-    if (pose.on && !pose.loop) setNodes(r.matrices);
+    if (pose.on && !pose.loop) { setNodes(r.matrices); studio.version++; }
     markers.tip.position.set(...r.tip); markers.hit.position.set(...r.hit);
     markers.tip.visible = markers.hit.visible = true;
     $("pose-info").textContent = `tip → hit point: ${r.distance_mm.toFixed(1)} mm; ` +
@@ -546,7 +557,7 @@ function syncSliders() {
 }
 
 async function poseLoop() {
-  if (pose.loop) { pose.loop = null; poseEval(); return; }
+  if (pose.loop) { pose.loop = null; poseEval(); return; }   // poseEval draws the still pose again
   const e = pose.entry, other = poseEntry(e.table === "down" ? "up" : "down");
   const down = e.table === "down" ? pose.angles : other.angles, up = e.table === "up" ? pose.angles : other.angles;
   try {
@@ -561,7 +572,7 @@ async function poseWrite(action) {
     say(action === "revert" ? "solving the pose again…" : "saving…", true);
     const r = await (await api(`/api/pose/${action}`, poseBody())).json();
     info.poses = r.poses;
-    chunks.clear(); cameras.clear();
+    chunks.clear(); cameras.clear(); posedAt = null;
     say(`${action === "save" ? "saved the hand edit into" : "reverted in"} ${r.written}`, true);
     openPose();
   } catch (e) { say(e.message); }
@@ -580,7 +591,7 @@ async function save() {
 // -- wiring ---------------------------------------------------------------------------------------------------
 function wire() {
   $("play").onclick = () => (audio.paused ? audio.play().catch((e) => say(e.message)) : audio.pause());
-  audio.addEventListener("play", () => { $("play").textContent = "Pause"; pose.on = false; });
+  audio.addEventListener("play", () => { $("play").textContent = "Pause"; pose.on = false; posedAt = null; });
   audio.addEventListener("pause", () => { $("play").textContent = "Play"; });
   $("speed").onchange = () => { audio.playbackRate = +$("speed").value; };
   $("timeline").addEventListener("pointerdown", seekFromTimeline);
@@ -605,7 +616,7 @@ function wire() {
   $("pose-loop").onclick = poseLoop;
   $("pose-save").onclick = () => poseWrite("save");
   $("pose-revert").onclick = () => poseWrite("revert");
-  $("pose-leave").onclick = () => { pose.on = false; pose.loop = null; drag.detach();
+  $("pose-leave").onclick = () => { pose.on = false; pose.loop = null; drag.detach(); posedAt = null;
     markers.tip.visible = markers.hit.visible = false; setViewMode("rig"); };
   document.querySelector('nav button[data-tab="pose"]').addEventListener("click", () => openPose());
   $("save").onclick = save;
