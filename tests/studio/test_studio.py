@@ -108,7 +108,22 @@ def test_playback_follows_the_audio_clock(page):
     end = page.js("[window.studio.time(), performance.now()]")
     rate = (end[0] - start[0]) / ((end[1] - start[1]) / 1000)
     assert 0.3 < rate < 0.7                               # half speed
-    page.js("window.studio.audio.pause()")
+    page.js("window.studio.audio.pause(); window.studio.audio.playbackRate = 1")
+
+
+def test_the_timeline_scrubs_and_a_bar_range_loops(page):
+    box = page.page.locator("#timeline").bounding_box()
+    page.page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] / 2)
+    duration = page.js("window.studio.info.duration_s")
+    assert page.js("window.studio.audio.currentTime") == pytest.approx(duration / 2, abs=duration / 100)
+    bars = page.js("window.studio.info.bars")
+    page.page.check("#loop")
+    page.page.fill("#loop-from", "2")
+    page.page.fill("#loop-to", "2")
+    page.js("t => { window.studio.audio.currentTime = t; window.studio.audio.play(); }", bars[2] - 0.3)
+    page.page.wait_for_function("b => { const t = window.studio.time(); return t > b[1] && t < b[1] + 0.5 "
+                                "&& !window.studio.audio.paused; }", arg=bars, timeout=10_000)
+    page.js("window.studio.audio.pause()")               # bar 2 came round again: the loop jumped back
 
 
 def test_the_url_opens_the_page_at_a_moment_and_playing(browser, server):

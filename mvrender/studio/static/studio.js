@@ -19,7 +19,7 @@ const clock = { audio: 0, wall: 0 };
 const pose = { on: false, entry: null, angles: null, loop: null, loopStart: 0, busy: false, again: false };
 const markers = {}, rigid = [], skinned = [];
 
-// -- messages -------------------------------------------------------------------------------------
+// -- messages -----------------------------------------------------------------------------------------------
 function say(text, ok = false) {
   const m = $("message");
   m.textContent = text;
@@ -37,7 +37,7 @@ async function api(path, body) {
   return r;
 }
 
-// -- the clock: the audio element's time, smoothed between its updates --------------------------------
+// -- the clock: the audio element's time, smoothed between its updates --------------------------------------
 function songTime() {
   const t = audio.currentTime;
   if (audio.paused) return t;
@@ -57,7 +57,7 @@ function keepLoop(t) {
   if (to > from && (t >= to || t < from - 0.05)) audio.currentTime = from;
 }
 
-// -- Motion and camera chunks ---------------------------------------------------------------------------
+// -- Motion and camera chunks -------------------------------------------------------------------------------
 const perChunk = () => Math.round(info.chunk_s * info.fps);
 
 function fetchChunk(map, key, url, onto) {
@@ -86,10 +86,11 @@ function motionAt(t) {
 }
 
 function cameraAt(t) {
-  return sample(t, cameras, (i) => `${rig}:${i}`, (i) => `/api/camera/${i}?rig=${encodeURIComponent(rig)}`, 10);
+  const url = (i) => `/api/camera/${i}?rig=${encodeURIComponent(rig)}`;
+  return sample(t, cameras, (i) => `${rig}:${i}`, url, 10);
 }
 
-// -- the scene ------------------------------------------------------------------------------------------
+// -- the scene ----------------------------------------------------------------------------------------------
 function attribute(blob, ref, size) {
   const T = { f32: Float32Array, u32: Uint32Array, u16: Uint16Array }[ref.type];
   return new THREE.BufferAttribute(new T(blob, ref.offset, ref.count), size);
@@ -108,7 +109,9 @@ function pickQuality(gl) {
 function material(m) {
   // physically based on a GPU; fast: Lambert shading, half the pixels (a software WebGL fills ~20 Mpixel/s)
   const color = new THREE.Color().setRGB(...m.colour);
-  if (!fast()) return new THREE.MeshStandardMaterial({ color, metalness: m.metalness, roughness: m.roughness });
+  if (!fast()) {
+    return new THREE.MeshStandardMaterial({ color, metalness: m.metalness, roughness: m.roughness });
+  }
   if (m.metalness > 0.5) color.multiplyScalar(0.6);
   return new THREE.MeshLambertMaterial({ color });
 }
@@ -199,7 +202,8 @@ async function buildScene() {
   const [manifest, blob] = await Promise.all([api("/api/scene.json").then((r) => r.json()),
     api("/api/scene.bin").then((r) => r.arrayBuffer())]);
   nodes = manifest.nodes;
-  renderer = new THREE.WebGLRenderer({ canvas: $("live"), antialias: false, powerPreference: "high-performance" });
+  renderer = new THREE.WebGLRenderer({ canvas: $("live"), antialias: false,
+    powerPreference: "high-performance" });
   pickQuality(renderer.getContext());
   renderer.setPixelRatio(fast() ? 0.5 : 1);
   renderer.toneMapping = THREE.ACESFilmicToneMapping;
@@ -233,7 +237,8 @@ function sizeCanvas() {
   const w = forced ? +forced[1] : $("live").parentElement.clientWidth;
   const h = forced ? +forced[2] : Math.round(w / aspect);
   const scale = renderer.getPixelRatio();
-  if (renderer.domElement.width !== Math.round(w * scale) || renderer.domElement.height !== Math.round(h * scale)) {
+  const el = renderer.domElement;
+  if (el.width !== Math.round(w * scale) || el.height !== Math.round(h * scale)) {
     renderer.setSize(w, h, false);
     studio.version++;
     camera.aspect = w / h;
@@ -241,11 +246,11 @@ function sizeCanvas() {
   }
 }
 
-// -- every frame ----------------------------------------------------------------------------------------
+// -- every frame --------------------------------------------------------------------------------------------
 function setNodes(m, offset = 0) {
   // every moving mesh at node matrices m[offset : offset + N·16]
-  const M = offset || m.length !== nodes.length * 16 ? new Float32Array(m.slice(offset, offset + nodes.length * 16))
-    : m;
+  const n = nodes.length * 16;
+  const M = offset || m.length !== n ? new Float32Array(m.slice(offset, offset + n)) : m;
   for (const r of rigid) { r.mesh.matrix.fromArray(M, r.node * 16); r.mesh.matrixWorldNeedsUpdate = true; }
   for (const s of skinned) skin(s, M);
 }
@@ -274,7 +279,8 @@ function frame() {
   let moving = !audio.paused || (pose.on && pose.loop !== null);
   if (pose.on && pose.loop) {
     const n = pose.loop.length / (nodes.length * 16);
-    setNodes(pose.loop, (Math.floor((performance.now() - pose.loopStart) / 1000 * 50) % n) * nodes.length * 16);
+    const k = Math.floor((performance.now() - pose.loopStart) / 1000 * 50) % n;   // 50 frames/s
+    setNodes(pose.loop, k * nodes.length * 16);
   } else if (!pose.on && posedAt !== t) {
     const m = motionAt(t);
     if (m) { setNodes(m); posedAt = t; studio.version++; } else moving = true;   // loading: try again
@@ -300,7 +306,7 @@ function clockText(t) {
   return `${m}:${s.toFixed(2).padStart(5, "0")}`;
 }
 
-// -- the timeline: bars, events, the director's shots, camera keys, the playhead ------------------------
+// -- the timeline: bars, events, the director's shots, camera keys, the playhead ----------------------------
 const RIG_COLOURS = {};
 function rigColour(name) {
   if (!RIG_COLOURS[name]) {
@@ -343,7 +349,7 @@ function seekFromTimeline(ev) {
   audio.currentTime = Math.max(0, Math.min(1, (ev.clientX - r.left) / r.width)) * info.duration_s;
 }
 
-// -- camera ---------------------------------------------------------------------------------------------
+// -- camera -------------------------------------------------------------------------------------------------
 function viewCamera() {
   // position, target, fov across the width: what the live view shows now
   const dir = new THREE.Vector3();
@@ -363,8 +369,8 @@ function setViewMode(mode) {
 function addKey() {
   const v = viewCamera(), t = +songTime().toFixed(3);
   const keys = (configEdits["camera.path"] || info.config.camera?.path || []).filter((k) => k.time !== t);
-  keys.push({ time: t, position: v.position.map((x) => +x.toFixed(4)), target: v.target.map((x) => +x.toFixed(4)),
-    fov: +v.fov.toFixed(3) });
+  const round = (xs) => xs.map((x) => +x.toFixed(4));
+  keys.push({ time: t, position: round(v.position), target: round(v.target), fov: +v.fov.toFixed(3) });
   keys.sort((a, b) => (a.time ?? 0) - (b.time ?? 0));
   configEdits["camera.path"] = keys;
   configEdits["camera.rig"] = "path";
@@ -403,7 +409,8 @@ async function apply() {
     const r = await api("/api/apply", { config: configEdits, stage: stageEdits });
     info = { ...info, ...(await r.json()) };
     cameras.clear();
-    if (configEdits["camera.rig"] && info.rigs.includes(configEdits["camera.rig"])) rig = configEdits["camera.rig"];
+    const chosen = configEdits["camera.rig"];
+    if (chosen && info.rigs.includes(chosen)) rig = chosen;
     fillRigs();
     stageLights();
     setViewMode("rig");
@@ -431,7 +438,7 @@ async function renderStill() {
   } catch (e) { say(e.message); $("still-caption").textContent = ""; }
 }
 
-// -- lights -----------------------------------------------------------------------------------------------
+// -- lights -------------------------------------------------------------------------------------------------
 function fillLights() {
   const box = $("lights");
   box.replaceChildren();
@@ -495,7 +502,8 @@ function openPose() {
   pose.on = true; pose.loop = null; pose.entry = e;
   pose.angles = e.angles.map((r) => [...r]);
   audio.pause();
-  $("pose-state").textContent = `${e.table.toUpperCase()} ${e.limb} ${e.type}: ${e.edited ? "hand edit" : "solved"}`;
+  const state = e.edited ? "hand edit" : "solved";
+  $("pose-state").textContent = `${e.table.toUpperCase()} ${e.limb} ${e.type}: ${state}`;
   const box = $("sliders");
   box.replaceChildren();
   e.joints.forEach((j, ji) => ["rx", "rz", "ry"].forEach((axis, k) => {
@@ -541,7 +549,8 @@ async function poseEval() {
 async function poseFollow() {
   if (!pose.on) return;
   try {
-    const r = await (await api("/api/pose/follow", poseBody({ target: markers.tip.position.toArray() }))).json();
+    const body = poseBody({ target: markers.tip.position.toArray() });
+    const r = await (await api("/api/pose/follow", body)).json();
     pose.angles = r.angles;
     syncSliders();
     poseEval();
@@ -550,7 +559,8 @@ async function poseFollow() {
 
 function syncSliders() {
   for (const input of $("sliders").querySelectorAll("input")) {
-    const ji = pose.entry.joints.indexOf(input.dataset.joint), k = ["rx", "rz", "ry"].indexOf(input.dataset.axis);
+    const ji = pose.entry.joints.indexOf(input.dataset.joint);
+    const k = ["rx", "rz", "ry"].indexOf(input.dataset.axis);
     input.value = pose.angles[ji][k];
     input.nextSibling.textContent = (+input.value).toFixed(1);
   }
@@ -559,7 +569,8 @@ function syncSliders() {
 async function poseLoop() {
   if (pose.loop) { pose.loop = null; poseEval(); return; }   // poseEval draws the still pose again
   const e = pose.entry, other = poseEntry(e.table === "down" ? "up" : "down");
-  const down = e.table === "down" ? pose.angles : other.angles, up = e.table === "up" ? pose.angles : other.angles;
+  const down = e.table === "down" ? pose.angles : other.angles;
+  const up = e.table === "up" ? pose.angles : other.angles;
   try {
     const r = await api("/api/pose/loop", { limb: e.limb, type: e.type, down, up });
     pose.loop = new Float32Array(await r.arrayBuffer());
@@ -588,7 +599,7 @@ async function save() {
   } catch (e) { say(e.message); $("saved").textContent = ""; }
 }
 
-// -- wiring ---------------------------------------------------------------------------------------------------
+// -- wiring -------------------------------------------------------------------------------------------------
 function wire() {
   $("play").onclick = () => (audio.paused ? audio.play().catch((e) => say(e.message)) : audio.pause());
   audio.addEventListener("play", () => { $("play").textContent = "Pause"; pose.on = false; posedAt = null; });
@@ -602,13 +613,17 @@ function wire() {
   $("view-mode").onchange = () => setViewMode($("view-mode").value);
   $("rig").onchange = () => { rig = $("rig").value; configEdits["camera.rig"] = rig; setViewMode("rig"); };
   numberEdit("fov", "camera.fov"); numberEdit("aperture", "camera.aperture");
+  $("fov").addEventListener("change", () => {          // the free camera takes the lens at once
+    if (viewMode === "free" && +$("fov").value) setFov(+$("fov").value);
+  });
   numberEdit("focus-distance", "camera.focus_distance");
   $("focus").onchange = () => { configEdits["camera.focus"] = $("focus").value; };
   $("add-key").onclick = addKey;
   $("apply").onclick = apply; $("apply-lights").onclick = apply;
   $("render").onclick = renderStill;
   $("cues-enabled").onchange = () => { configEdits["cues.enabled"] = $("cues-enabled").checked; };
-  numberEdit("accent-intensity", "cues.accent.intensity"); numberEdit("wash-intensity", "cues.wash.intensity");
+  numberEdit("accent-intensity", "cues.accent.intensity");
+  numberEdit("wash-intensity", "cues.wash.intensity");
   numberEdit("wash-bars", "cues.wash.section_bars");
   $("pose-limb").onchange = () => { fillPoseChoices(); openPose(); };
   for (const id of ["pose-type", "pose-table"]) $(id).onchange = openPose;
