@@ -91,9 +91,11 @@ class Handler(BaseHTTPRequestHandler):
         self._json({"error": message}, code)
 
     def _host_ok(self) -> bool:
-        """The Host header names this server (a page of another site cannot drive it)."""
+        """The Host header names this server (a page of another site cannot drive it through a name of
+        its own); any name when the user asked for every address (``--host 0.0.0.0``)."""
+        bound = self.server.server_address[0]
         host = (self.headers.get("Host") or "").rsplit(":", 1)[0].strip("[]")
-        return host in LOOPBACK or host == self.server.server_address[0]
+        return host in LOOPBACK or host == bound or bound in ("0.0.0.0", "::")
 
     def _body(self) -> dict:
         n = int(self.headers.get("Content-Length") or 0)
