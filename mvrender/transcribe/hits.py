@@ -15,7 +15,7 @@ from mvrender.transcribe.pieces import CRASH, CRASH_RING_S, CRASH_SUSTAIN, HIHAT
 PEAK_FRAMES = 3           # a peak is the largest activation within ±30 ms
 RISE = 1.6                # ... and at least RISE x the mean of the 100 ms before it
 PAST_FRAMES = 10
-LOUD_PERCENTILE = 99.5
+LOUD_PERCENTILE = 95
 OPEN_RING_S, OPEN_SUSTAIN = 0.15, 1 / 3
 MIN_GAP = 4               # one hit per piece in 40 ms (frames)
 
@@ -47,13 +47,22 @@ def _onset_frame(a: np.ndarray, peak: int) -> float:
     """The frame (fractional) where the rise into ``peak`` is steepest: the hit's start, about
     half a window before the peak of the activation."""
     lo = max(1, peak - PEAK_FRAMES - 1)
+    if peak < lo:        # a hit in the very first frame
+        return float(peak)
     d = np.diff(a[lo - 1: peak + 1])
     return float(lo + int(np.argmax(d))) - 0.5
 
 
 def loud_levels(h: np.ndarray) -> np.ndarray:
-    """(K,) each component's loud level: its activation's LOUD_PERCENTILE (at least 1e-12)."""
-    return np.array([max(float(np.percentile(a, LOUD_PERCENTILE)), 1e-12) for a in h])
+    """(K,) each component's loud level: the LOUD_PERCENTILE of its activation's peaks (local maxima
+    over ±PEAK_FRAMES above 1% of its maximum), at least 1e-12. Peaks, not frames: a busy stretch (a
+    roll, a fill) does not raise the level the song's other hits are measured against."""
+    out = []
+    for a in h:
+        top = float(a.max()) if a.size else 0.0
+        pk = a[(a >= ndimage.maximum_filter1d(a, size=2 * PEAK_FRAMES + 1)) & (a > 0.01 * top)]
+        out.append(max(float(np.percentile(pk, LOUD_PERCENTILE)) if pk.size else 0.0, 1e-12))
+    return np.array(out)
 
 
 def pick_hits(h: np.ndarray, song_level: float) -> np.ndarray:

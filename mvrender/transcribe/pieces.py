@@ -1,7 +1,7 @@
 """What the transcriber listens for: one row per drum sound it separates (an NMF component), the GM note
 it writes, the project's synthesiser voice whose spectrum starts its template, and its pick threshold.
 
-Thresholds are fractions of the component's loud hits (its activation's 99.5th percentile); they were
+Thresholds are fractions of the component's loud hits (the 95th percentile of its peaks); they were
 chosen on the files named in tests/transcribe/groove.py ``TUNED_ON``, and are measured on the others.
 """
 

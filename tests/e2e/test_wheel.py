@@ -150,3 +150,17 @@ def test_the_installed_wheel_carries_the_studio_page(installed):
     for name in ("index.html", "studio.js", "studio.css", "vendor/three.min.js", "vendor/THREE-LICENSE.txt"):
         assert int(sizes.get(name, 0)) > 0, f"{name} is missing from the wheel: {sorted(sizes)}"
     assert int(sizes["vendor/three.min.js"]) > 500_000
+
+
+@pytest.mark.slow
+def test_the_installed_wheel_transcribes_drums_from_audio(installed):
+    """mvrender.transcribe is in the wheel: the demo's audio (its synthesised drums) becomes a drum part
+    that check reads, from an empty folder."""
+    work = _empty_dir(installed, "transcribe")
+    shutil.copy(REPO / "demo" / "demo.wav", work / "song.wav")
+    r = _mvrender(installed, "transcribe", "song.wav", "-o", "drums.mid", "--quiet", cwd=work)
+    assert r.returncode == 0, r.stderr
+    assert "wrote drums.mid" in r.stdout and "kick" in r.stdout
+    r = _mvrender(installed, "check", "drums.mid", cwd=work)
+    assert r.returncode == 0, r.stderr
+    assert "BASS" in r.stdout and "SNARE" in r.stdout
