@@ -82,14 +82,22 @@ def tuples(value):
     return value
 
 
+def _compact(text: str) -> str:
+    """TOML with every array of numbers or strings on one line (``position = [1.5, 1.5, -2.5]``)."""
+    def one_line(m: re.Match) -> str:
+        return "[" + ", ".join(x.strip().rstrip(",") for x in m.group(1).splitlines()) + "]"
+
+    return re.sub(r"\[\n((?:\s+[^\[\]{}\n]+,\n)+)\s*\]", one_line, text)
+
+
 def config_toml(cfg: Config) -> str:
     """The config as a preset file: only what differs from the defaults."""
     data = _plain(cfg.model_dump(mode="json", exclude_defaults=True))
-    return "# written by `mvrender studio`\n" + tomli_w.dumps(data)
+    return "# written by `mvrender studio`\n" + _compact(tomli_w.dumps(data))
 
 
 def stage_toml(stage: Stage) -> str:
-    return "# written by `mvrender studio`\n" + tomli_w.dumps(_plain(stage.model_dump(mode="json")))
+    return "# written by `mvrender studio`\n" + _compact(tomli_w.dumps(_plain(stage.model_dump(mode="json"))))
 
 
 def save_config(roots: SaveRoots, name: str, cfg: Config) -> Path:
@@ -97,7 +105,7 @@ def save_config(roots: SaveRoots, name: str, cfg: Config) -> Path:
     import tomllib
 
     path = roots.file("configs", name)
-    cfg = cfg.model_copy(update={"name": path.stem})
+    cfg = cfg.model_copy(update={"name": path.stem, "description": f"{cfg.name}, edited in mvrender studio"})
     text = config_toml(cfg)
     validate_config(tomllib.loads(text), roots.shown(path))
     return write_text_atomic(path, text)
