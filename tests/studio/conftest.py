@@ -39,14 +39,15 @@ class Server:
         shutil.copy(REPO / "poses" / "default.toml", self.profile)
         self.env = {**os.environ, "MVRENDER_CACHE_DIR": str(self.cache)}
         self._seed_pose_library()
+        self.log = root / "server.log"            # its stderr (a traceback of a bug shows up there)
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "mvrender", "studio", str(SONG), "--audio", str(AUDIO), "--profile",
              str(self.profile), "--port", "0", "--save-dir", str(self.save_dir)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env, cwd=root)
+            stdout=subprocess.PIPE, stderr=self.log.open("w"), text=True, env=self.env, cwd=root)
         line = self.proc.stdout.readline()
         if "http://" not in line:
             self.proc.kill()
-            raise RuntimeError(f"the studio did not start: {line}{self.proc.stderr.read()}")
+            raise RuntimeError(f"the studio did not start: {line}{self.log.read_text()}")
         self.url = line.split()[2]
         self.port = int(self.url.rstrip("/").rsplit(":", 1)[1])
 
@@ -55,10 +56,17 @@ class Server:
         from mvrender.animation.pose_files import cached_library_path, library_key
         from mvrender.pipeline import Request, kit_and_profile
 
+        previous = os.environ.get("MVRENDER_CACHE_DIR")
         os.environ["MVRENDER_CACHE_DIR"] = str(self.cache)
-        kit, profile = kit_and_profile(Request(midi=SONG, profile=self.profile))
-        key = library_key(kit, profile.proportions, profile.spec.stroke_height, profile.grips)
-        self.pose_file = cached_library_path(kit, profile.name, key)
+        try:
+            kit, profile = kit_and_profile(Request(midi=SONG, profile=self.profile))
+            key = library_key(kit, profile.proportions, profile.spec.stroke_height, profile.grips)
+            self.pose_file = cached_library_path(kit, profile.name, key)
+        finally:
+            if previous is None:
+                os.environ.pop("MVRENDER_CACHE_DIR")
+            else:
+                os.environ["MVRENDER_CACHE_DIR"] = previous
         self.pose_file.parent.mkdir(parents=True)
         shutil.copy(REPO / "poses" / f"{profile.name}.rock.toml", self.pose_file)
 
@@ -75,21 +83,16 @@ class Server:
             self.proc.kill()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    previous = os.environ.get("MVRENDER_CACHE_DIR")
     s = Server(tmp_path_factory.mktemp("studio"))
     try:
         yield s
     finally:
         s.stop()
-        if previous is None:
-            os.environ.pop("MVRENDER_CACHE_DIR", None)
-        else:
-            os.environ["MVRENDER_CACHE_DIR"] = previous
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser():
     from playwright import sync_api  # in the test extra of pyproject.toml
     if not Path(CHROMIUM).exists():

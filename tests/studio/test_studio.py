@@ -292,3 +292,9 @@ def test_lights_edited_in_the_page_save_as_a_stage_that_the_saved_config_names(p
     assert cfg.stage == "project/scenes/lit-stage.toml"          # as a render from the project names it
     stage = load_stage(server.root / cfg.stage)
     assert stage.lights[0].radiance == 3.5 and stage.name == "lit-stage"
+
+
+def test_the_server_logged_no_error(server):
+    """Last in this file: nothing the tests above asked for raised inside the server (a bug answers 500
+    and prints its traceback there)."""
+    assert "Traceback" not in server.log.read_text()
