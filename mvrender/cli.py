@@ -404,11 +404,10 @@ def cmd_compare(args) -> int:
 
 def cmd_studio(args) -> int:
     from mvrender.studio.server import serve
-    from mvrender.studio.session import Studio
 
-    studio = Studio.open(request(args))
     try:
-        serve(studio, args.host, args.port, args.save_dir, announce=lambda line: print(line, flush=True))
+        serve(request(args), args.host, args.port, args.save_dir,
+              announce=lambda line: print(line, flush=True))
     except KeyboardInterrupt:
         print("mvrender studio: stopped", file=sys.stderr)
     return 0
