@@ -37,12 +37,12 @@ PIECES: tuple[Piece, ...] = (
     Piece("snare", 38, "SNARE", 0.16, 0.02, "drums", 0.5, 1.0),
     Piece("hihat", 42, "HIHATCLOSED", 0.1, 0.01, "metal", 0.3),
     Piece("hihat_open", 46, "HIHATOPEN", 0.1, 0.01, "metal", 0.3),
-    Piece("tom_high", 50, "HIGHTOM", 0.5, 0.4, "drums", 0.8),
-    Piece("tom_mid", 47, "MIDTOM", 0.5, 0.4, "drums", 0.8),
-    Piece("tom_floor", 43, "FLOORTOM", 0.5, 0.4, "drums", 0.8),
+    Piece("tom_high", 50, "HIGHTOM", 0.3, 0.02, "drums", 0.3),
+    Piece("tom_mid", 47, "MIDTOM", 0.3, 0.02, "drums", 0.3),
+    Piece("tom_floor", 43, "FLOORTOM", 0.3, 0.02, "drums", 0.3),
     # one component for ride and crash: a hit that still rings after CRASH_RING_S is a crash. A crash
     # component of its own took the hi-hat's hits on the tuning files (hi-hat F 0.70 against 0.81).
-    Piece("ride", 51, "RIDE", 0.4, 0.2, "metal", 0.8),
+    Piece("ride", 51, "RIDE", 0.4, 0.2, "metal", 0.3),
 )
 CRASH, CRASH_RING_S, CRASH_SUSTAIN = 49, 0.3, 0.5
 GM_NAMES = {36: "kick", 38: "snare", 42: "closed hi-hat", 44: "hi-hat pedal", 46: "open hi-hat",

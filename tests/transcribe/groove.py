@@ -39,7 +39,8 @@ SPLITS = {  # the Groove MIDI Dataset's own split of each file (MANIFEST.tsv)
 }
 # The files the transcriber's thresholds were chosen on; every other file is held out.
 TUNED_ON = ("gmd_drummer1_session1_1_funk_80_beat_4-4.mid", "gmd_drummer1_session2_32_punk_140_beat_4-4.mid",
-            "gmd_drummer3_session2_26_hiphop_92_beat_4-4.mid")
+            "gmd_drummer3_session2_26_hiphop_92_beat_4-4.mid",
+            "gmd_drummer1_session2_111_rock-prog_110_beat_5-4.mid")  # the toms' and the ride's thresholds
 ACCOMPANIMENTS = ("freedoom_d_read_m.mid", "freedoom_d_dm24.mid")
 
 
