@@ -137,8 +137,7 @@ function buildMeshes(manifest, blob) {
       g.setAttribute("position", position);
       g.setAttribute("normal", normal);
       if (m.kind === "rigid") {
-        mesh.matrixAutoUpdate = false;
-        mesh.frustumCulled = false;
+        mesh.matrixAutoUpdate = false;       // its node's matrix; culled by its own bounds through it
         rigid.push({ mesh, node: m.node });
       }
     }
