@@ -151,6 +151,16 @@ def test_a_bad_value_shows_its_message_in_the_page_and_writes_nothing(page, serv
 def test_a_camera_key_saved_from_the_page_validates_and_renders(page, server):
     _seek(page, 4.0)
     page.page.select_option("#view-mode", "free")
+    rig_view = page.js("window.studio.camera()")
+    box = page.page.locator("#live").bounding_box()          # orbit: drag across the live view
+    page.page.mouse.move(box["x"] + box["width"] * 0.6, box["y"] + box["height"] * 0.5)
+    page.page.mouse.down()
+    page.page.mouse.move(box["x"] + box["width"] * 0.3, box["y"] + box["height"] * 0.45, steps=8)
+    page.page.mouse.up()
+    page.settle(3)
+    orbited = page.js("window.studio.camera()")
+    assert np.linalg.norm(np.subtract(orbited["position"], rig_view["position"])) > 0.3
+    np.testing.assert_allclose(orbited["target"], rig_view["target"], atol=1e-6)   # about the same point
     page.page.click("#add-key")
     key = page.js("window.studio.camera()")
     page.page.click("nav button[data-tab=save]")
