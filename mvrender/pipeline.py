@@ -553,6 +553,11 @@ def export(req: Request, fps: float = 60.0) -> ExportResult:
     from mvrender.scene.stage import load_stage
 
     output = _export_output(req, fps)
+    fmt = EXPORT_FORMATS[output.suffix.lower()]
+    if fmt == "usd":
+        from mvrender.export.usd import check_usd
+
+        check_usd()                                 # usd-core installed, before anything is computed
     cfg = config_of(req)
     load_stage(cfg.stage)
     song = read_song(req)
@@ -560,7 +565,6 @@ def export(req: Request, fps: float = 60.0) -> ExportResult:
     check_writable(output, output.parent)
     frames = frame_times(duration, fps)
     check_motion_memory(len(frames) + len(song.reading.performance.events), field="--fps")
-    fmt = EXPORT_FORMATS[output.suffix.lower()]
     if fmt == "bvh":
         from mvrender.export.bvh import write_bvh
 
@@ -600,9 +604,8 @@ def _scene_writer(fmt: str, scene, audio_name: str | None):
         from mvrender.export.gltf import write_gltf
 
         return lambda path: write_gltf(scene, path)
-    from mvrender.export.usd import check_usd, write_usd
+    from mvrender.export.usd import write_usd
 
-    check_usd()
     return lambda path: write_usd(scene, path, audio_name)
 
 

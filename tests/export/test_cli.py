@@ -104,3 +104,10 @@ def test_a_failed_write_leaves_no_partial_files(tmp_path, midi, monkeypatch):
     with pytest.raises(OSError, match="No space"):
         export(Request(midi=midi, output=tmp_path / "perf.glb"), fps=10.0)
     assert list(tmp_path.iterdir()) == []          # neither the file, nor its audio, nor a temp
+
+
+def test_usd_without_usd_core_is_one_line_naming_the_extra(tmp_path, midi, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pxr", None)          # as if usd-core were not installed
+    with pytest.raises(MvrenderError, match=r"-o: USD export needs usd-core: pip install 'mvrender\[export"):
+        export(Request(midi=midi, output=tmp_path / "perf.usda"))
+    assert list(tmp_path.iterdir()) == []
