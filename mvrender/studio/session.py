@@ -1,7 +1,7 @@
 """One studio session: the song read once, its Motion in chunks, the camera of any rig, the config and
 stage being edited, and draft stills of the current view.
 
-    studio = Studio.open(req, save_dir)            # the song, its pose library, the page's meshes
+    studio = Studio.open(req)                       # the song, its pose library, its audio
     studio.info()                                   # what the page shows: timeline, rigs, config, lights
     studio.chunk(i)                                 # (T, N, 16) float32 node matrices of chunk i
     studio.camera_chunk(i, "auto")                  # (T, 10) float32 camera of a rig over chunk i
