@@ -166,9 +166,8 @@ def trs(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     the short way)."""
     m = np.asarray(matrices, dtype=np.float64)
     q = Rotation.from_matrix(m[:, :3, :3]).as_quat()
-    for i in range(1, len(q)):
-        if np.dot(q[i], q[i - 1]) < 0:
-            q[i] = -q[i]
+    flip = np.where(np.einsum("ij,ij->i", q[1:], q[:-1]) < 0, -1.0, 1.0)
+    q[1:] *= np.cumprod(flip)[:, None]          # sign_i = sign_(i-1) · sign(q_i · q_(i-1))
     return m[:, :3, 3].copy(), q
 
 
