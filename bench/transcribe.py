@@ -68,7 +68,7 @@ def main() -> int:
     if args.files:
         names = [n for n in names if any(k in n for k in args.files.split(","))]
     table = {("held out", False): [], ("held out", True): [], ("tuned", False): [], ("tuned", True): []}
-    print(f"{'file':52s} {'mix':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS) + "  audio  time")
+    print(f"{'file':62s} {'mix':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS) + "  audio  time")
     with tempfile.TemporaryDirectory(prefix="mvrender-bench-") as tmp:
         for i, name in enumerate(names):
             whole = groove_clip(name)
@@ -84,19 +84,19 @@ def main() -> int:
                 s = score(clip.reference, est)
                 tag = "tuned" if name in TUNED_ON else "held out"
                 table[(tag, acc is not None)].append(counts(s))
-                label = f"{name.removeprefix('gmd_').removesuffix('.mid')}"
+                label = name.removeprefix("gmd_").removesuffix(".mid")
                 label += f" [{SPLITS.get(name, 'train')}{', tuned' if name in TUNED_ON else ''}]"
                 mix = "drums" if acc is None else "+" + Path(acc).stem.removeprefix("freedoom_")
                 cells = " ".join(f"{s[c][0]:5.2f} ({s[c][3]:4d})" for c in COLUMNS)
-                print(f"{label[:52]:52s} {mix:14s} {cells} {clip.duration_s:5.0f}s {dt:5.1f}s", flush=True)
+                print(f"{label:62s} {mix:14s} {cells} {clip.duration_s:5.0f}s {dt:5.1f}s", flush=True)
     print()
-    print(f"{'pooled F':52s} {'':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS))
+    print(f"{'pooled F':62s} {'':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS))
     for (tag, mixed), rows in table.items():
         if rows:
             f = pooled(rows)
             mix = "+accompaniment" if mixed else "drums"
             label = f"{tag} ({len(rows)} files)"
-            print(f"{label:52s} {mix:14s} " + " ".join(f"{f[c]:12.3f}" for c in COLUMNS))
+            print(f"{label:62s} {mix:14s} " + " ".join(f"{f[c]:12.3f}" for c in COLUMNS))
     return 0
 
 
