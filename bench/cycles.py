@@ -11,12 +11,12 @@ rendering process (the steadier of the two on a shared machine); each point is t
 ``--repeats`` renders. Scene loading and Blender's import are not timed; a render is (Cycles' includes
 its scene sync, ours the scene update).
 
-Where the two scenes differ: Cycles gets the export's uniform metallic-roughness materials (no clear
-coat, layered blends averaged, textures as their mean colour), the human skinned linearly (ours: dual
-quaternions), its 1.5-pixel Blackman-Harris filter (ours: the pipeline's own, a Gaussian without the
-denoiser and a 1-pixel box with it, so the noise stays independent per pixel as OIDN expects; each mode
-against a reference with its filter) and the formats' lights rebuilt from their extras (the same
-panels, powers from our radiance); max bounces = our max_depth - 1.
+Where the two scenes differ: Cycles gets the export's metallic-roughness materials (no clear coat,
+layered blends mixed, base colour textures kept, roughness and normal maps as their mean), the human
+skinned linearly (ours: dual quaternions), its 1.5-pixel Blackman-Harris filter (ours: the pipeline's
+own, a Gaussian without the denoiser and a 1-pixel box with it, so the noise stays independent per pixel
+as OIDN expects; each mode against a reference with its filter) and the formats' lights rebuilt from
+their extras (the same panels, powers from our radiance); max bounces = our max_depth - 1.
 
     .venv/bin/python bench/cycles.py                     # 320x180, a few minutes on 2 idle cores
     .venv/bin/python bench/cycles.py --size 640x360 --spp 4,8,16,32,64 --ref-spp 1024

@@ -1,8 +1,9 @@
 """An ExportScene as glTF 2.0 (pygltflib): ``.glb`` (binary) or ``.gltf`` (JSON, its buffer embedded as a
 data URI, so one file holds everything).
 
-Each mesh is a glTF mesh with a primitive per material (metallic-roughness, KHR_materials_transmission
-for clear heads); every node keeps a name ours uses (joints ``elbow.R``, parts ``stick.R``,
+Each mesh is a glTF mesh with a primitive per material (metallic-roughness, a base colour texture as an
+embedded PNG where ours has one, KHR_materials_transmission for clear heads); every node keeps a name
+ours uses (joints ``elbow.R``, parts ``stick.R``,
 ``cymbal.crash``, cameras ``camera.<shot>.<rig>``, lights ``light.<name>``); the human is a skinned mesh
 whose joints are our joints and skin bones; one animation ("performance") holds a linear track of
 translations and rotations for every moving node. Lights use KHR_lights_punctual. The song's facts (fps,
@@ -29,6 +30,13 @@ class _Blob:
 
     def __init__(self, doc: g.GLTF2):
         self.doc, self.data = doc, bytearray()
+
+    def view(self, data: bytes) -> int:
+        """A buffer view of raw bytes (an image), 4-aligned."""
+        self.data += b"\0" * (-len(self.data) % 4)
+        self.doc.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(self.data), byteLength=len(data)))
+        self.data += data
+        return len(self.doc.bufferViews) - 1
 
     def accessor(self, array: np.ndarray, kind: str, component: int, target: int | None = None,
                  bounds: bool = False) -> int:
@@ -65,14 +73,18 @@ def document(scene: ExportScene) -> tuple[g.GLTF2, bytes]:
     for name, m in scene.materials.items():
         pbr = g.PbrMetallicRoughness(baseColorFactor=[*m.base_color, 1.0], metallicFactor=m.metallic,
                                      roughnessFactor=m.roughness)
+        if m.texture is not None:
+            pbr.baseColorFactor = [1.0, 1.0, 1.0, 1.0]
+            pbr.baseColorTexture = g.TextureInfo(index=_texture(doc, blob, m.texture))
         mat = g.Material(name=name, pbrMetallicRoughness=pbr, doubleSided=True)
         if m.transmission > 0:
             mat.extensions = {"KHR_materials_transmission": {"transmissionFactor": m.transmission}}
             used.add("KHR_materials_transmission")
         doc.materials.append(mat)
     for mesh in scene.meshes:
-        doc.meshes.append(g.Mesh(name=mesh.name, primitives=[_primitive(blob, p, names.index(p.material))
-                                                             for p in mesh.primitives]))
+        doc.meshes.append(g.Mesh(name=mesh.name, primitives=[
+            _primitive(blob, p, names.index(p.material), scene.materials[p.material].texture is not None)
+            for p in mesh.primitives]))
     _nodes(doc, scene)
     for skin in scene.skins:
         doc.skins.append(g.Skin(name=skin.name, joints=skin.joints, skeleton=skin.root,
@@ -97,9 +109,30 @@ def document(scene: ExportScene) -> tuple[g.GLTF2, bytes]:
     return doc, data
 
 
-def _primitive(blob: _Blob, p: Primitive, material: int) -> g.Primitive:
+def _texture(doc: g.GLTF2, blob: _Blob, linear: np.ndarray) -> int:
+    """A texture (an sRGB PNG in the buffer, repeating, mipmapped) of a linear RGB image (H, W, 3)."""
+    import io
+
+    from PIL import Image
+
+    from mvrender.scene.textures import srgb
+
+    png = io.BytesIO()
+    Image.fromarray(srgb(linear)).save(png, format="PNG", optimize=False)
+    view = blob.view(png.getvalue())
+    doc.images.append(g.Image(bufferView=view, mimeType="image/png"))
+    if not doc.samplers:
+        doc.samplers.append(g.Sampler(magFilter=9729, minFilter=9987, wrapS=10497, wrapT=10497))
+    doc.textures.append(g.Texture(source=len(doc.images) - 1, sampler=0))
+    return len(doc.textures) - 1
+
+
+def _primitive(blob: _Blob, p: Primitive, material: int, textured: bool) -> g.Primitive:
+    """A primitive; its texture coordinates only where its material has a texture."""
     attrs = g.Attributes(POSITION=blob.accessor(p.positions, "VEC3", FLOAT, ARRAY_BUFFER, bounds=True),
                          NORMAL=blob.accessor(unit_normals(p.normals), "VEC3", FLOAT, ARRAY_BUFFER))
+    if p.uv is not None and textured:
+        attrs.TEXCOORD_0 = blob.accessor(p.uv, "VEC2", FLOAT, ARRAY_BUFFER)
     if p.joints is not None:
         w = p.weights.astype(np.float64)
         attrs.JOINTS_0 = blob.accessor(np.where(w > 0, p.joints, 0), "VEC4", UINT16, ARRAY_BUFFER)

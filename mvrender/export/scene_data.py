@@ -13,7 +13,8 @@ What differs from our render:
 - the human is skinned with dual quaternions over skin bones here; the formats blend linearly, so the
   skin bones (a joint with a share of its twist) are exported as joints of their own, animated, and the
   skin is blended linearly between them (a bent elbow or shoulder is a little thinner);
-- materials are uniform metallic-roughness (pbr.py); the light cues of a config are not exported;
+- materials are metallic-roughness with at most a base colour texture (pbr.py); the light cues of a
+  config are not exported;
 - area lights become spot lights with a 90° cone (``extras`` keep their size and radiance).
 """
 
@@ -43,7 +44,8 @@ GL_FROM_MITSUBA_CAMERA = np.diag([-1.0, 1.0, -1.0, 1.0])   # Mitsuba's camera lo
 class Primitive:
     """One material's triangles: positions and normals (V, 3) float32 metres in the node's frame, faces
     (F, 3) uint32; a skinned one has ``joints`` (V, 4) indices into its skin's joints and ``weights``
-    (V, 4) float32 summing to 1."""
+    (V, 4) float32 summing to 1; ``uv`` (V, 2) float32 texture coordinates (Mitsuba's, which are
+    glTF's: (0, 0) at the image's top left) where the material has a texture."""
 
     material: str
     positions: np.ndarray
@@ -51,6 +53,7 @@ class Primitive:
     faces: np.ndarray
     joints: np.ndarray | None = None
     weights: np.ndarray | None = None
+    uv: np.ndarray | None = None
 
 
 @dataclass
@@ -220,7 +223,7 @@ def _static_meshes(out: ExportScene, parts: SceneParts) -> None:
     """One node per static mesh (one per material: the kit's stands and shells, the stage), world."""
     for name, (v, n, f) in parts.static.items():
         mat = _material(out, parts.static_material[name])
-        out.meshes.append(Mesh(name, [Primitive(mat, v, n, f)]))
+        out.meshes.append(Mesh(name, [Primitive(mat, v, n, f, uv=parts.static_uv.get(name))]))
         out.add_node(Node(name, None, np.eye(4), mesh=len(out.meshes) - 1))
 
 
@@ -258,8 +261,9 @@ def _parts(out: ExportScene, parts: SceneParts, motion: Motion, joint_nodes: dic
         for attach, lv, ln in zip(g.attach, g.local_vertices, g.local_normals):
             stop = start + len(lv)
             faces = g.faces[np.all((g.faces >= start) & (g.faces < stop), axis=1)] - start
+            uv = g.uv[start:stop] if g.uv is not None else None
             pieces.setdefault(attach, []).append(Primitive(mat, lv.astype(np.float32), ln.astype(np.float32),
-                                                           faces.astype(np.uint32)))
+                                                           faces.astype(np.uint32), uv=uv))
             start = stop
     names = [str(n) for n in motion.part_names]
     for k, name in enumerate(names):

@@ -36,6 +36,7 @@ def test_the_khronos_validator_finds_no_error_in_any_kit(tmp_path, midi, exports
     assert issues["numWarnings"] == 0, issues["messages"][:5]
     info = report["info"]
     assert info["animationCount"] == 1 and info["hasSkins"]
+    assert info["hasTextures"]              # every kit has a textured finish or a front-head image
 
 
 def _doc(path):
@@ -93,6 +94,19 @@ def test_the_directors_cuts_are_cameras_with_their_shots(tmp_path):
         assert keys["min"][0] >= shot.start_s - 1e-6 and keys["max"][0] < shot.end_s
     lights = doc["extensions"]["KHR_lights_punctual"]["lights"]
     assert {li["name"] for li in lights} >= {"light.key", "spot.truss"}     # the club stage's
+
+
+def test_a_finish_keeps_its_texture_and_a_logo_is_baked_over_its_head(tmp_path):
+    from mvrender.animation.kit import load_kit
+    from mvrender.scene.finishes import head_materials, shell_material
+
+    kit = load_kit("jazz")
+    wood = pbr_of(MATERIALS[shell_material(kit.pieces["kick"])])
+    assert wood.texture is not None and wood.texture.shape[2] == 3
+    assert wood.base_color == pytest.approx(tuple(wood.texture.reshape(-1, 3).mean(axis=0)), abs=1e-3)
+    logo = pbr_of(MATERIALS[head_materials(kit, "kick")[1]])
+    texels = logo.texture.reshape(-1, 3)
+    assert texels.std(axis=0).max() > 0.05         # the image over the head, not a flat mean
 
 
 def test_materials_are_metallic_roughness_from_ours():
