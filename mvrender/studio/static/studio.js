@@ -16,7 +16,8 @@ let viewMode = "rig", rig = "auto";
 const chunks = new Map(), cameras = new Map(), pending = new Set();
 const configEdits = {}, stageEdits = {};
 const clock = { audio: 0, wall: 0 };
-const pose = { on: false, entry: null, angles: null, loop: null, loopStart: 0, busy: false, again: false };
+const pose = { on: false, entry: null, angles: null, loop: null, loopStart: 0, busy: false, again: false,
+  framed: null };
 const markers = {}, rigid = [], skinned = [];
 
 // -- messages -----------------------------------------------------------------------------------------------
@@ -529,20 +530,34 @@ function poseBody(extra = {}) {
 }
 
 async function poseEval() {
+  // the pose at the sliders' angles, from the server; a newer request waits for this one to answer
   if (pose.busy) { pose.again = true; return; }
   pose.busy = true;
+  const asked = pose.entry;
   try {
     const r = await (await api("/api/pose/eval", poseBody())).json();
-    if (pose.on && !pose.loop) { setNodes(r.matrices); studio.version++; }
-    markers.tip.position.set(...r.tip); markers.hit.position.set(...r.hit);
-    markers.tip.visible = markers.hit.visible = true;
-    $("pose-info").textContent = `tip → hit point: ${r.distance_mm.toFixed(1)} mm; ` +
-      (r.collisions.length ? `collisions: ${r.collisions.join(", ")}` : "no collisions");
-    studio.lastPose = r;
-    if (viewMode !== "free") { setViewMode("free"); orbit.target.set(...r.hit); }
+    if (asked === pose.entry) showPose(r, `${asked.table} ${asked.limb} ${asked.type}`);
   } catch (e) { say(e.message); }
   pose.busy = false;
   if (pose.again) { pose.again = false; poseEval(); }
+}
+
+function showPose(r, key) {
+  if (pose.on && !pose.loop) { setNodes(r.matrices); studio.version++; }
+  markers.tip.position.set(...r.tip); markers.hit.position.set(...r.hit);
+  markers.tip.visible = markers.hit.visible = true;
+  $("pose-info").textContent = `tip → hit point: ${r.distance_mm.toFixed(1)} mm; ` +
+    (r.collisions.length ? `collisions: ${r.collisions.join(", ")}` : "no collisions");
+  studio.lastPose = r;
+  if (pose.framed !== key) {         // a pose chosen: the view orbits its hit point, from 1.4 m and above
+    pose.framed = key;
+    setViewMode("free");
+    orbit.target.set(...r.hit);
+    const away = camera.position.clone().sub(orbit.target).normalize();
+    away.y = Math.max(away.y, 0.9);
+    away.setLength(1.4);
+    camera.position.copy(orbit.target).add(away);
+  }
 }
 
 async function poseFollow() {
@@ -631,6 +646,7 @@ function wire() {
   $("pose-save").onclick = () => poseWrite("save");
   $("pose-revert").onclick = () => poseWrite("revert");
   $("pose-leave").onclick = () => { pose.on = false; pose.loop = null; drag.detach(); posedAt = null;
+    pose.framed = null;
     markers.tip.visible = markers.hit.visible = false; setViewMode("rig"); };
   document.querySelector('nav button[data-tab="pose"]').addEventListener("click", () => openPose());
   $("save").onclick = save;
