@@ -68,6 +68,8 @@ def transcribe(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress: tq
     notes = hit_picking.notes(hits, bands.raw, frame_s)
     vel = hit_picking.velocities(hits)
     times = snap(np.maximum(hits[:, 0], 0.0) * frame_s, detect_onsets(x, int(sample_rate)))
+    order = np.argsort(times, kind="stable")          # snapping may swap two hits a few ms apart
+    times, notes, vel = times[order], notes[order], vel[order]
     weights = np.array([p.beat_weight for p in PIECES])
     beats = beat_tracking.track_beats(beat_tracking.envelope(h, louds, weights), frame_s)
     beats = beats[beats > 0.0]

@@ -37,10 +37,12 @@ PIECES: tuple[Piece, ...] = (
     Piece("snare", 38, "SNARE", 0.16, 0.02, "drums", 0.5, 1.0),
     Piece("hihat", 42, "HIHATCLOSED", 0.1, 0.01, "metal", 0.3),
     Piece("hihat_open", 46, "HIHATOPEN", 0.1, 0.01, "metal", 0.3),
-    Piece("tom_high", 50, "HIGHTOM", 0.3, 0.02, "drums", 0.3),
-    Piece("tom_mid", 47, "MIDTOM", 0.3, 0.02, "drums", 0.3),
-    Piece("tom_floor", 43, "FLOORTOM", 0.3, 0.02, "drums", 0.3),
-    # one component for ride and crash: a hit that still rings after CRASH_RING_S is a crash. A crash
+    Piece("tom_high", 50, "HIGHTOM", 0.5, 0.3, "drums", 0.8),
+    Piece("tom_mid", 47, "MIDTOM", 0.5, 0.3, "drums", 0.8),
+    Piece("tom_floor", 43, "FLOORTOM", 0.5, 0.3, "drums", 0.8),
+    # The toms are strict: looser thresholds found more of the tuning files' toms but put ten false toms
+    # on each real one (on the accompaniment's notes above all).
+    # One component for ride and crash: a hit that still rings after CRASH_RING_S is a crash. A crash
     # component of its own took the hi-hat's hits on the tuning files (hi-hat F 0.70 against 0.81).
     Piece("ride", 51, "RIDE", 0.4, 0.2, "metal", 0.3),
 )

@@ -37,7 +37,7 @@ def transcribed(gospel, tmp_path_factory):
 
 
 def test_held_out_groove_alone_f_measure(transcribed):
-    """Measured 0.99 / 0.93 / 0.88 (kick / snare / hi-hat) when this was written."""
+    """Measured 0.99 / 0.93 / 0.87 (kick / snare / hi-hat) when this was written."""
     clip, part, _ = transcribed
     s = score(clip.reference, by_class(part))
     for c, floor in (("kick", 0.9), ("snare", 0.85), ("hihat", 0.82)):
@@ -45,11 +45,14 @@ def test_held_out_groove_alone_f_measure(transcribed):
 
 
 def test_held_out_groove_with_accompaniment_f_measure(gospel_mixed, tmp_path):
-    """With a Freedoom song's bass and chords under the drums; measured 0.99 / 0.93 / 0.86."""
+    """With a Freedoom song's bass and chords under the drums; measured 0.99 / 0.90 / 0.86. No tom is
+    played in this stretch, and the accompaniment's notes do not become toms."""
     clip, wav = gospel_mixed
-    s = score(clip.reference, by_class(transcribe_file(wav, tmp_path / "m.mid", quiet=True)))
+    part = transcribe_file(wav, tmp_path / "m.mid", quiet=True)
+    s = score(clip.reference, by_class(part))
     for c in ("kick", "snare", "hihat"):
         assert s[c][0] >= 0.75, f"{c}: F {s[c][0]:.3f} (P {s[c][1]:.3f}, R {s[c][2]:.3f})"
+    assert np.isin(part.notes, [50, 47, 43]).sum() <= 3, part.counts()
 
 
 def test_the_beats_are_the_performance_s_beats(transcribed):
