@@ -153,7 +153,8 @@ def transcription_for_check(audio: Path | None, quiet: bool = False) -> Iterator
 def transcribed_request(req: Request) -> tuple[Request, Transcribed]:
     """``render --audio A`` without a MIDI file: the request with ``midi`` set to the drums transcribed
     from A, cached in the render's work dir (``TRANSCRIBED_NAME``; made again when the audio changes), and
-    the output and work dir named after the audio. Output and work dir are checked before transcribing."""
+    the output and work dir named after the audio. The other inputs, the output and the work dir are
+    checked before transcribing."""
     from dataclasses import replace
 
     if req.audio is None:
@@ -163,8 +164,13 @@ def transcribed_request(req: Request) -> tuple[Request, Transcribed]:
         raise MvrenderError("without a MIDI file the drums are transcribed from --audio, which --no-audio "
                             "leaves out of the video; render the transcribed MIDI with --no-audio instead",
                             field="--no-audio")
+    from mvrender.scene.stage import load_stage
+
     audio = Path(req.audio)
-    output, work_dir = _output_paths(replace(req, midi=Path(f"{audio.stem}.mid")), config_of(req))
+    cfg = config_of(req)
+    kit_and_profile(req)       # a bad kit, profile, config or stage is refused before the transcription
+    load_stage(cfg.stage)
+    output, work_dir = _output_paths(replace(req, midi=Path(f"{audio.stem}.mid")), cfg)
     check_writable(output, work_dir)
     done = cached_transcription(audio, work_dir / TRANSCRIBED_NAME, quiet=req.quiet)
     return replace(req, midi=done.midi, output=output, work_dir=work_dir), done

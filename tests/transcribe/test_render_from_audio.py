@@ -83,3 +83,10 @@ def test_render_from_audio_that_will_not_decode_writes_nothing(tmp_path):
     r = mvrender("render", "--audio", bad, "-o", tmp_path / "out" / "x.mp4", "--work-dir", tmp_path / "w")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "cannot decode audio" in r.stderr, r.stderr
     assert not (tmp_path / "w").exists() and not list((tmp_path / "out").glob("*.mp4"))
+
+
+def test_render_from_audio_with_a_bad_kit_refuses_before_transcribing(song, tmp_path):
+    r = mvrender("render", "--audio", song, "--kit", "no-such-kit", "-o", tmp_path / "x.mp4", "--work-dir",
+                 tmp_path / "w")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no-such-kit" in r.stderr, r.stderr
+    assert not (tmp_path / "w").exists()
