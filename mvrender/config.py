@@ -50,6 +50,9 @@ class RenderConfig(Strict):
     denoise: Literal["off", "pyoidn", "optix", "auto"] = "auto"
     denoise_quality: Literal["fast", "high"] = pydantic.Field(
         "fast", description="OIDN on the CPU: 'fast' is ~2x quicker for +3% error (measured, see frames.py)")
+    denoise_aux: bool = pydantic.Field(
+        False, description="albedo and normal guides for OIDN from a 1-spp AOV pass per sub-frame "
+                           "(bench/quality.py: no gain at equal time on our stages, so off)")
     tonemap: Literal["srgb", "filmic"] = "filmic"
     exposure: float = pydantic.Field(0.0, ge=-10.0, le=10.0, description="stops")
     motion_blur: float = pydantic.Field(0.0, ge=0.0, le=1.0,

@@ -77,6 +77,9 @@ class FrameRenderer:
         first, track = self._block(0)
         self.scene = LoadedScene(plan, self.staging, first, track)
         self.denoiser = make_denoiser(r.denoise, self.variant, r.denoise_quality)
+        # the denoiser's albedo and normal guides: a primary-ray AOV pass, 1 spp a sub-frame
+        self.aov = (mi.load_dict({"type": "aov", "aovs": "albedo:albedo,nn:sh_normal"})
+                    if r.denoise_aux and self.denoiser is not None and not cfg.output.alpha else None)
 
     # -- sub-frames --------------------------------------------------------------------------------------
     def _block(self, b: int) -> tuple[Motion, CameraTrack]:
@@ -125,8 +128,13 @@ class FrameRenderer:
 
     def render_linear(self, frame: int, seed: int | None = None) -> np.ndarray:
         """(H, W, 3) float32 linear radiance of one frame of the motion (the mean of its sub-frames)."""
+        return self.render_passes(frame, seed)[0]
+
+    def render_passes(self, frame: int, seed: int | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The frame's linear radiance (H, W, 3) float32 and, with ``render.denoise_aux``, its denoiser
+        guides (H, W, 6): albedo then shading normal, each the mean over the sub-frames (else None)."""
         motion, track = self._block(frame // BLOCK)
-        acc = None
+        acc, aux = None, None
         for k in range(self.K):
             j = (frame % BLOCK) * self.K + k
             t = float(self.sub_times[frame * self.K + k])
@@ -134,17 +142,21 @@ class FrameRenderer:
             s = self._seed(frame, k) if seed is None else (seed + k) & 0x7FFFFFFF
             img = np.asarray(self.mi.render(self.scene.scene, seed=s, spp=self.spp_k[k]), dtype=np.float32)
             acc = img * self.spp_k[k] if acc is None else acc + img * self.spp_k[k]
-        return acc / float(sum(self.spp_k))
+            if self.aov is not None:
+                guide = np.asarray(self.mi.render(self.scene.scene, integrator=self.aov, seed=s, spp=1),
+                                   dtype=np.float32)
+                aux = guide if aux is None else aux + guide
+        return acc / float(sum(self.spp_k)), (None if aux is None else aux / self.K)
 
     def render(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """(linear float32 (H, W, 3) after denoising, sRGB uint8 (H, W, 3)); with ``output.alpha`` both
         have 4 channels: premultiplied linear RGBA and straight-alpha sRGB RGBA (see alpha_frame)."""
-        lin = self.render_linear(frame)
+        lin, aux = self.render_passes(frame)
         r = self.cfg.render
         if self.cfg.output.alpha:
             return alpha_frame(lin, self.denoiser, r.tonemap, r.exposure)
         if self.denoiser is not None:
-            lin = self.denoiser(lin)
+            lin = self.denoiser(lin) if aux is None else self.denoiser(lin, aux)
         return lin, tonemap(lin, r.tonemap, r.exposure)
 
 
@@ -174,9 +186,11 @@ class _Optix:
         self.fallback = fallback
         self.oidn = None
 
-    def __call__(self, img: np.ndarray) -> np.ndarray:
+    def __call__(self, img: np.ndarray, aux: np.ndarray | None = None) -> np.ndarray:
+        """Denoise (H, W, 3); the guides ``aux`` go to OIDN's fallback only (OptiX takes the colour alone
+        here: its normals must be in the sensor's frame, which this call does not know)."""
         if self.oidn is not None:
-            return self.oidn(img)
+            return self.oidn(img) if aux is None else self.oidn(img, aux)
         import mitsuba as mi
 
         try:
@@ -187,8 +201,8 @@ class _Optix:
                               dtype=np.float32)[..., :3]
         except Exception as exc:  # noqa: BLE001 - any OptiX failure: denoise on the CPU instead
             warnings.warn(f"mvrender: OptiX denoiser unavailable ({exc}); using pyoidn", RuntimeWarning)
-            self.oidn = self.fallback() or (lambda x: x)
-            return self.oidn(img)
+            self.oidn = self.fallback() or (lambda x, aux=None: x)
+            return self.oidn(img) if aux is None else self.oidn(img, aux)
 
 
 class _Oidn:
@@ -202,21 +216,31 @@ class _Oidn:
         self.shape = None
         self.filter = None
 
-    def __call__(self, img: np.ndarray) -> np.ndarray:
+    def __call__(self, img: np.ndarray, aux: np.ndarray | None = None) -> np.ndarray:
+        """Denoise (H, W, 3) linear radiance; ``aux`` (H, W, 6): albedo and normal guides, or None."""
         o = self.oidn
-        if img.shape != self.shape:
+        key = (img.shape, aux is not None)
+        if key != self.shape:
             if self.filter is not None:
                 self.filter.release()
             self.src = np.zeros(img.shape, dtype=np.float32)
             self.out = np.zeros(img.shape, dtype=np.float32)
             self.filter = o.Filter(self.device, "RT")
             self.filter.set_image(o.OIDN_IMAGE_COLOR, self.src, o.OIDN_FORMAT_FLOAT3)
+            if aux is not None:
+                self.albedo = np.zeros(img.shape, dtype=np.float32)
+                self.normal = np.zeros(img.shape, dtype=np.float32)
+                self.filter.set_image(o.OIDN_IMAGE_ALBEDO, self.albedo, o.OIDN_FORMAT_FLOAT3)
+                self.filter.set_image(o.OIDN_IMAGE_NORMAL, self.normal, o.OIDN_FORMAT_FLOAT3)
             self.filter.set_image(o.OIDN_IMAGE_OUTPUT, self.out, o.OIDN_FORMAT_FLOAT3)
             self.filter.set_bool("hdr", True)
             self.filter.set_int("quality", self.quality)
             self.filter.commit()
-            self.shape = img.shape
+            self.shape = key
         np.copyto(self.src, img)
+        if aux is not None:
+            np.copyto(self.albedo, np.clip(aux[..., :3], 0.0, 1.0))
+            np.copyto(self.normal, np.clip(aux[..., 3:6], -1.0, 1.0))
         self.filter.execute()
         return self.out.copy()
 

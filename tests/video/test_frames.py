@@ -106,6 +106,21 @@ def test_the_oidn_filter_is_reused_and_deterministic():
     assert make_denoiser("off", "llvm_ad_rgb") is None
 
 
+def test_oidn_takes_albedo_and_normal_guides():
+    """With guides the filter keeps an edge the guides show that the noise hides; the filter is rebuilt
+    when guides come or go."""
+    den = make_denoiser("pyoidn", "llvm_ad_rgb", "fast")
+    rng = np.random.default_rng(2)
+    albedo = np.where(np.arange(32)[None, :, None] < 16, 0.9, 0.1) * np.ones((18, 32, 3))
+    clean = (0.5 * albedo).astype(np.float32)
+    noisy = (clean * rng.gamma(1.0, 1.0, clean.shape)).astype(np.float32)     # 1-spp-like noise
+    normal = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (18, 32, 3))
+    aux = np.concatenate([albedo, normal], axis=-1).astype(np.float32)
+    plain, guided = den(noisy), den(noisy, aux)
+    assert np.abs(guided - clean).mean() < 0.9 * np.abs(plain - clean).mean()    # measured: 0.82x
+    np.testing.assert_array_equal(den(noisy), plain)
+
+
 def test_exr_frames_are_named_by_frame_number(tmp_path):
     lin = np.random.default_rng(1).random((6, 8, 3)).astype(np.float32) * 3
     path = write_exr_frame(tmp_path, 123, lin)
@@ -193,6 +208,25 @@ def test_motion_blur_samples_sub_frames_at_the_same_total_spp(song):
                        reading=False)
     err = np.linalg.norm(interp.subframe_motion(1).site("stick_tip.R") - exact.site("stick_tip.R"), axis=1)
     assert err.max() < 0.03
+
+
+@pytest.mark.slow
+def test_denoise_aux_renders_guides_per_sub_frame_and_feeds_them_to_the_denoiser(song):
+    sets = ["render.motion_blur=0.5", "render.motion_samples=2"]
+    guided = _renderer(song, "preview", [*sets, "render.denoise_aux=true"])
+    plain = _renderer(song, "preview", sets)
+    assert plain.aov is None and guided.aov is not None
+    linear, aux = guided.render_passes(0)
+    assert aux.shape == (18, 32, 6) and linear.shape == (18, 32, 3)
+    assert aux[..., :3].min() >= 0.0 and 0.05 < np.median(aux[..., :3]) <= 1.0   # (lights' can be > 1)
+    length = np.linalg.norm(aux[..., 3:6], axis=-1)
+    assert np.median(length) > 0.9                   # unit normals where a surface was hit
+    assert plain.render_passes(0)[1] is None
+    # the same samples, denoised with and without the guides
+    np.testing.assert_array_equal(linear, plain.render_linear(0))
+    assert not np.array_equal(guided.render(0)[0], plain.render(0)[0])
+    alpha = _renderer(song, "preview", [*sets, "render.denoise_aux=true", "output.alpha=true"])
+    assert alpha.aov is None                          # transparent frames denoise without guides
 
 
 @pytest.mark.slow
