@@ -26,7 +26,9 @@ SHELL_LIPSCHITZ = 1.5       # metres a shell's distance may change per metre the
 TORSO_RADIUS = 0.12         # two capsules from the pelvis to below the neck ...
 TORSO_FORWARD = (0.04, 0.10)   # ... in front of the spine, at the pelvis and below the neck (the chest)
 TORSO_HALF_WIDTH = 0.035    # ... one each side of the middle
-THIGH_RADIUS = 0.095        # a capsule from each hip to its knee
+# each thigh, from its hip (0) to its knee (1): (from, to, radius) capsules, tapered as the seated human's
+# thigh is on its upper side (0.12 m from the bone at the middle of the thigh, 0.09 near the knee)
+THIGH_CAPSULES = ((0.0, 0.5, 0.11), (0.5, 1.0, 0.10))
 
 
 class Scratch:
@@ -220,6 +222,8 @@ class Obstacles:
 
 
 def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
+    """The kit's pieces and the body's proxies (torso, thighs) with the body at the angles ``base``
+    (J, 3) degrees: the base pose, or the base with the legs where they rest while the hands play."""
     cyl: list[tuple] = []
     cap: list[tuple] = []
     for name, pc in kit.pieces.items():
@@ -247,7 +251,9 @@ def kit_obstacles(kit: Kit, skeleton: Skeleton, base: np.ndarray) -> Obstacles:
         cap.append((at("pelvis") + low + aside, at("neck") - np.array([0, 0.05, 0]) + high + aside,
                     TORSO_RADIUS * k, ""))
     for side in ("L", "R"):
-        cap.append((at(f"hip.{side}"), at(f"knee.{side}"), THIGH_RADIUS * k, ""))
+        hip, knee = at(f"hip.{side}"), at(f"knee.{side}")
+        for a, b, radius in THIGH_CAPSULES:
+            cap.append((hip + a * (knee - hip), hip + b * (knee - hip), radius * k, ""))
     col = lambda rows, i: np.array([r[i] for r in rows], dtype=np.float64)  # noqa: E731
     return Obstacles(col(cyl, 0), col(cyl, 1), col(cyl, 2), col(cyl, 3), col(cyl, 4),
                      tuple(r[5] for r in cyl),

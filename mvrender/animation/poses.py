@@ -540,17 +540,22 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
                   keep: dict[tuple[str, str, str], np.ndarray] | None = None) -> PoseLibrary:
     """Solve every DOWN/UP pose a kit needs, plus head look-at poses and idle poses.
 
+    The feet first; the hands then clear the thighs where the legs rest while the hands play (the idle
+    poses: the right foot on the kick pedal, the left holding the hi-hat closed), not where the base pose
+    puts them.
+
     keep: hand-edited poses, (table "down"/"up", limb, type) → angles, used instead of solving.
     """
     keep = keep or {}
     sk = skeleton_for(kit, proportions, grips)
     base = base_angles(sk)
-    solver = Solver(sk, base, kit_obstacles(kit, sk, base))
+    feet = _solve_feet(kit, sk, base, stroke_height)
+    solver = Solver(sk, base, kit_obstacles(kit, sk, _seated(sk, base, feet)))
     lib = PoseLibrary(skeleton=sk, base=base)
     world0 = solver.world(base)
     for t, ev in kit.events.items():
         for limb in ev.limbs:
-            pair = _solve_pair(solver, kit, t, limb, stroke_height)
+            pair = feet.get((limb, t)) if limb in FEET else _solve_pair(solver, kit, t, limb, stroke_height)
             if pair is None:
                 continue
             down, up = pair
@@ -559,6 +564,26 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
         lib.head[t] = look_at_angles(sk, base, world0, kit.hit_point(t))
     _set_idle(lib)
     return lib
+
+
+FEET = ("LF", "RF")
+
+
+def _solve_feet(kit: Kit, sk: Skeleton, base: np.ndarray,
+                stroke_height: float) -> dict[tuple[str, str], tuple[Pose, Pose] | None]:
+    """(DOWN, UP) of every foot's (limb, event type), in the kit's order (None: no pedal for it)."""
+    solver = Solver(sk, base, kit_obstacles(kit, sk, base))
+    return {(limb, t): _solve_pair(solver, kit, t, limb, stroke_height)
+            for t, ev in kit.events.items() for limb in ev.limbs if limb in FEET}
+
+
+def _seated(sk: Skeleton, base: np.ndarray, feet: dict) -> np.ndarray:
+    """The base angles with the legs at their idle poses (as ``_set_idle`` sets them) from ``feet``."""
+    angles = base.copy()
+    for (limb, _t), pair in feet.items():
+        if pair is not None:
+            angles[[sk.index(j) for j in chain_of(limb)]] = (pair[1] if limb == "RF" else pair[0]).angles
+    return angles
 
 
 def solve_pose(kit: Kit, limb: str, event_type: str, proportions: Proportions | None = None,
@@ -570,7 +595,10 @@ def solve_pose(kit: Kit, limb: str, event_type: str, proportions: Proportions | 
         raise KeyError(f"{kit.name} has no pose for limb {limb} and {event_type}")
     sk = skeleton_for(kit, proportions, grips)
     base = base_angles(sk)
-    pair = _solve_pair(Solver(sk, base, kit_obstacles(kit, sk, base)), kit, event_type, limb, stroke_height)
+    feet = _solve_feet(kit, sk, base, stroke_height)
+    pair = (feet.get((limb, event_type)) if limb in FEET else
+            _solve_pair(Solver(sk, base, kit_obstacles(kit, sk, _seated(sk, base, feet))), kit, event_type,
+                        limb, stroke_height))
     if pair is None:
         raise KeyError(f"{kit.name} has no pedal for limb {limb} and {event_type}")
     return pair

@@ -135,9 +135,10 @@ class PoseChecker:
         return self._kit_managers[feet]
 
     def through_body(self, limb: str, event_type: str, table: str = "down") -> list[tuple[str, str, float]]:
-        """(stick or forearm, body part, metres deep) where a hand's pose puts its stick or forearm more than
-        TOUCH into the belly or a thigh; empty when clean. The forearm counts from FOREARM_FREE of the way to
-        the wrist: its elbow half may rest against the flank (the IK samples it from ``ARM_POINTS[0]``).
+        """(stick, hand or forearm, body part, metres deep) where a hand's pose puts its stick, its hand or
+        its forearm more than TOUCH into the belly or a thigh; empty when clean. The forearm counts from
+        FOREARM_FREE of the way to the wrist: its elbow half may rest against the flank (the IK samples it
+        from ``ARM_POINTS[0]``).
         The other arm is left out, as in ``collisions``: at its idle pose it says nothing of a real pair."""
         side = "L" if limb == "L" else "R"
         posed = self._posed(limb, event_type, table)
@@ -152,6 +153,7 @@ class PoseChecker:
         free = forearm.faces[np.all(along[forearm.faces] > FOREARM_FREE, axis=1)]
         found = []
         for name, mesh in ((f"stick.{side}", posed[f"stick.{side}"]),
+                           (f"body.hand.{side}", posed[f"body.hand.{side}"]),
                            (f"body.forearm.{side}", trimesh.Trimesh(forearm.vertices, free, process=False))):
             _, names = mgr.in_collision_single(mesh, return_names=True)
             for n in sorted(names):

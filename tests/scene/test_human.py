@@ -224,10 +224,13 @@ def test_each_grip_closes_the_hand_around_its_stick():
             assert np.sum(on_stick & (radial < 0.0072 - 0.0035)) == 0, (grips, side)  # skin presses, no more
 
 
-@pytest.mark.parametrize("kit, profile", [("rock", "default"), ("jazz", "jazz-traditional")])
+@pytest.mark.parametrize("kit, profile", [("rock", "default"), ("jazz", "jazz-traditional"),
+                                          ("rock-lefty", "default")])
 def test_no_stick_or_forearm_passes_through_the_human_body(kit, profile):
-    """The IK's body proxies hold the rendered body: in no DOWN or UP pose does a stick or a forearm (its
-    wrist half; the elbow may rest against the flank) go more than 3 mm into the belly or a thigh."""
+    """The IK's body proxies hold the rendered body: in no DOWN or UP pose does a stick, a hand or a
+    forearm (its wrist half; the elbow may rest against the flank) go more than 3 mm into the belly or a
+    thigh, the legs where they rest while the hands play (a right hand on the snare sank 11 mm into the
+    thigh, 22 mm on the left-handed kit, while the thighs were kept clear where the base pose has them)."""
     from mvrender.scene.collisions import PoseChecker
 
     prof = load_profile(profile)
