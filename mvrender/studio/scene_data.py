@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvrender.animation.motion import Motion
+from mvrender.export.pbr import pbr_of
 from mvrender.scene.builder import SceneParts
 from mvrender.scene.materials import MATERIALS
 
@@ -94,45 +95,12 @@ class Blob:
 
 
 def preview_material(bsdf: dict) -> dict:
-    """{colour (3,) linear RGB, metalness 0..1, roughness 0..1} of a Mitsuba BSDF dict: the diffuse or
-    specular colour, a conductor's reflectance at normal incidence from its eta and k (a named metal:
-    a light grey), roughness √alpha; a blend mixes its two by ``weight``."""
-    kind = bsdf.get("type")
-    if kind in ("blendbsdf", "mask", "twosided", "bumpmap", "normalmap"):
-        children = [v for k, v in bsdf.items() if isinstance(v, dict) and k.startswith(("bsdf", "nested"))]
-        if kind == "blendbsdf" and len(children) == 2:
-            w = float(_value(bsdf.get("weight"), 0.5))
-            a, b = preview_material(children[0]), preview_material(children[1])
-            return {k: [(1 - w) * x + w * y for x, y in zip(a[k], b[k])] if k == "colour"
-                    else (1 - w) * a[k] + w * b[k] for k in a}
-        if children:
-            return preview_material(children[0])
-    alpha = float(_value(bsdf.get("alpha"), 0.0 if kind in ("conductor", "dielectric") else 0.5))
-    rough = float(np.clip(np.sqrt(max(alpha, 0.0)), 0.04, 1.0))
-    if kind in ("conductor", "roughconductor"):
-        if "eta" in bsdf and "k" in bsdf:
-            n, k = np.asarray(_value(bsdf["eta"], 1.0)), np.asarray(_value(bsdf["k"], 0.0))
-            colour = ((n - 1) ** 2 + k ** 2) / ((n + 1) ** 2 + k ** 2)
-        else:
-            colour = np.full(3, 0.62)
-        colour = colour * np.asarray(_value(bsdf.get("specular_reflectance"), 1.0))
-        return {"colour": _rgb3(colour), "metalness": 1.0, "roughness": rough}
-    if kind in ("dielectric", "thindielectric", "roughdielectric"):
-        return {"colour": [0.9, 0.9, 0.9], "metalness": 0.0, "roughness": 0.1}
-    colour = _value(bsdf.get("reflectance", bsdf.get("diffuse_reflectance", bsdf.get("base_color"))), 0.5)
-    return {"colour": _rgb3(colour), "metalness": 0.0, "roughness": 1.0 if kind == "diffuse" else rough}
-
-
-def _value(v, default):
-    """A BSDF parameter's value: a number, an {"type": "rgb", "value": …}, or a texture (its mean colour
-    where it names one, else ``default``)."""
-    if v is None:
-        return default
-    if isinstance(v, dict):
-        if "value" in v:
-            return v["value"]
-        return v.get("mean", default)
-    return v
+    """{colour (3,) linear RGB, metalness 0..1, roughness 0.04..1} of a Mitsuba BSDF dict: the export's
+    metallic-roughness reading of it (``export.pbr.pbr_of``: a conductor's reflectance from its eta and k,
+    a blend's two mixed by their weight, a texture's mean colour)."""
+    pbr = pbr_of(bsdf)
+    return {"colour": _rgb3(pbr.base_color), "metalness": float(pbr.metallic),
+            "roughness": float(np.clip(pbr.roughness, 0.04, 1.0))}
 
 
 def _rgb3(c) -> list[float]:
