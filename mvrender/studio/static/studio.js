@@ -177,7 +177,9 @@ function skin({ mesh, rest }, M) {
 
 function stageLights() {
   // an area light (radiance L over an area A) as a spot of intensity L·A on its axis, fading to the sides
-  // like the panel's cosine lobe and with the square of the distance; the stage's spots as they are
+  // like the panel's cosine lobe and with the square of the distance; the stage's spots as they are.
+  // Fast (a software WebGL): a panel is a directional light giving its target the same L·A/d², at half
+  // the cost per pixel of a spot (measured in headless Chromium: 40 ms a frame against 83)
   scene.children.filter((o) => o.userData.stage).forEach((o) => { scene.remove(o); o.dispose?.(); });
   const s = info.stage;
   const add = (light, from, at) => {
@@ -187,8 +189,11 @@ function stageLights() {
     scene.add(light, light.target);
   };
   for (const l of s.lights || []) {
-    add(new THREE.SpotLight(new THREE.Color().setRGB(...l.colour), l.radiance * l.size[0] * l.size[1], 0,
-      Math.PI * 0.47, 1, 2), l.position, l.target);
+    const colour = new THREE.Color().setRGB(...l.colour);
+    const power = l.radiance * l.size[0] * l.size[1];
+    const d2 = l.position.reduce((acc, p, k) => acc + (p - l.target[k]) ** 2, 0);
+    add(fast() ? new THREE.DirectionalLight(colour, power / Math.max(d2, 1e-6))
+      : new THREE.SpotLight(colour, power, 0, Math.PI * 0.47, 1, 2), l.position, l.target);
   }
   for (const sp of s.spots || []) {
     add(new THREE.SpotLight(new THREE.Color().setRGB(...sp.colour), sp.intensity, 0, sp.cone * Math.PI / 180,
