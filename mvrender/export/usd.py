@@ -4,7 +4,8 @@ The stage is Y-up in metres (``metersPerUnit`` 1) with one time code per frame (
 = the export's fps; an event between frames has a fractional time code). Under ``/performance``:
 
 - ``Looks/<material>``: UsdPreviewSurface materials (diffuseColor, metallic, roughness; a transmissive
-  head gets ``opacity`` 1 - transmission: UsdPreviewSurface has no transmission);
+  head gets ``opacity`` 1 - transmission: UsdPreviewSurface has no transmission); a base colour texture
+  is a UsdUVTexture of a PNG in ``<stem>.textures/`` beside the file, read at the meshes' ``st``;
 - a prim per node, named as ours with ``.`` and ``~`` written ``_``: Xforms with a time-sampled
   ``xformOp:transform``, their meshes as child Mesh prims (one per material);
 - the human as a SkelRoot: a Skeleton of our joints and skin bones (bind and rest transforms), a
@@ -17,6 +18,7 @@ The stage is Y-up in metres (``metersPerUnit`` 1) with one time code per frame (
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -55,10 +57,11 @@ def _matrix(Gf, m: np.ndarray):
 
 
 class _Writer:
-    def __init__(self, scene: ExportScene, stage, audio: str | None):
+    def __init__(self, scene: ExportScene, stage, audio: str | None, textures: dict[str, str] | None = None):
         (self.Gf, self.Sdf, self.Usd, self.UsdGeom, self.UsdLux, self.UsdMedia, self.UsdShade, self.UsdSkel,
          self.Vt) = _pxr()
         self.scene, self.stage, self.audio = scene, stage, audio
+        self.textures = textures or {}        # material → its base colour image, relative to the stage
         self.paths: dict[int, str] = {}
         self.skeleton_nodes = self._skeleton_nodes()
 
@@ -109,13 +112,33 @@ class _Writer:
         shader = self.UsdShade.Shader.Define(self.stage, f"{path}/surface")
         shader.CreateIdAttr("UsdPreviewSurface")
         f3, f1 = self.Sdf.ValueTypeNames.Color3f, self.Sdf.ValueTypeNames.Float
-        shader.CreateInput("diffuseColor", f3).Set(self.Gf.Vec3f(*m.base_color))
+        diffuse = shader.CreateInput("diffuseColor", f3)
+        diffuse.Set(self.Gf.Vec3f(*m.base_color))
+        if name in self.textures:
+            diffuse.ConnectToSource(self._texture(path, self.textures[name]).ConnectableAPI(), "rgb")
         shader.CreateInput("metallic", f1).Set(float(m.metallic))
         shader.CreateInput("roughness", f1).Set(float(m.roughness))
         if m.transmission > 0:
             shader.CreateInput("opacity", f1).Set(float(1.0 - m.transmission))
         mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
         return mat
+
+    def _texture(self, path: str, file: str):
+        """A UsdUVTexture of ``file`` (an sRGB PNG, repeating) read at the mesh's ``st`` primvar."""
+        Sdf, UsdShade = self.Sdf, self.UsdShade
+        reader = UsdShade.Shader.Define(self.stage, f"{path}/st")
+        reader.CreateIdAttr("UsdPrimvarReader_float2")
+        reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+        reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+        tex = UsdShade.Shader.Define(self.stage, f"{path}/base_colour")
+        tex.CreateIdAttr("UsdUVTexture")
+        tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(file))
+        tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
+        for wrap in ("wrapS", "wrapT"):
+            tex.CreateInput(wrap, Sdf.ValueTypeNames.Token).Set("repeat")
+        tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+        tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+        return tex
 
     def _node(self, i: int, node: Node, track) -> None:
         sc, path = self.scene, self.paths[i]
@@ -147,6 +170,11 @@ class _Writer:
         mesh.SetNormalsInterpolation(self.UsdGeom.Tokens.vertex)
         mesh.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)
         mesh.CreateDoubleSidedAttr(True)
+        if p.uv is not None and p.material in self.textures:     # USD's st has (0, 0) at the bottom left
+            st = np.ascontiguousarray(np.column_stack([p.uv[:, 0], 1.0 - p.uv[:, 1]]), np.float32)
+            self.UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
+                "st", self.Sdf.ValueTypeNames.TexCoord2fArray, self.UsdGeom.Tokens.vertex).Set(
+                self.Vt.Vec2fArray.FromNumpy(st))
         lo, hi = p.positions.min(axis=0), p.positions.max(axis=0)
         mesh.CreateExtentAttr(self.Vt.Vec3fArray([self.Gf.Vec3f(*map(float, lo)),
                                                   self.Gf.Vec3f(*map(float, hi))]))
@@ -243,14 +271,46 @@ def _plain(d: dict) -> dict:
 
 
 def write_usd(scene: ExportScene, output: Path, audio: str | None = None) -> Path:
-    """``output`` (.usda, .usd or .usdc), written atomically; ``audio``: the audio file's name beside it."""
+    """``output`` (.usda, .usd or .usdc), written atomically; ``audio``: the audio file's name beside it.
+    The materials' base colour images go into the folder ``<output's stem>.textures`` beside it as sRGB
+    PNGs, written whole before the stage is, and replaced as a whole."""
     _pxr()
     from pxr import Usd
 
     output = Path(output)
+    folder = output.with_name(f"{output.stem}.textures")
+    images = {name: m.texture for name, m in scene.materials.items() if m.texture is not None}
+    textures = {name: f"{folder.name}/{prim_name(name)}.png" for name in images}
     with atomic_path(output) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
-        _Writer(scene, stage, audio).write()
+        _Writer(scene, stage, audio, textures).write()
         stage.GetRootLayer().Save()
         del stage
+        if images:
+            _write_textures(images, folder)
     return output
+
+
+def _write_textures(images: dict[str, np.ndarray], folder: Path) -> None:
+    """Each linear RGB image (H, W, 3) as ``folder/<material>.png`` (sRGB): into a temp folder beside
+    ``folder``, which then takes its place."""
+    import shutil
+    import tempfile
+
+    from PIL import Image
+
+    from mvrender.scene.textures import srgb
+
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".part", dir=folder.parent))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o777 & ~umask)                 # a folder as any other (mkdtemp makes it private)
+        for name, image in images.items():
+            Image.fromarray(srgb(image)).save(tmp / f"{prim_name(name)}.png", format="PNG")
+        if folder.is_dir():
+            shutil.rmtree(folder)
+        tmp.rename(folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -70,6 +70,7 @@ def main() -> None:
               "key_first": first, "key_last": last, "objects": sorted(o.name for o in bpy.data.objects),
               "cameras": sorted(o.name for o in bpy.data.objects if o.type == "CAMERA"),
               "lights": sorted(o.name for o in bpy.data.objects if o.type == "LIGHT"),
+              "images": sorted([im.name, list(im.size)] for im in bpy.data.images if im.size[0] > 0),
               "samples": []}
     start = first if fmt == "bvh" else 0.0   # Blender's BVH importer puts frame 0 of the file at frame 1
     for t in q["times"]:

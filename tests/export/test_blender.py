@@ -55,6 +55,7 @@ def test_blender_imports_the_scene_and_the_sites_are_ours_at_every_event(exports
     assert max(worst.values()) < TOLERANCE_M, worst
     _check_length(report, res)
     assert report["cameras"] and len(report["lights"]) >= 3
+    assert len(report["images"]) >= 2          # the rock kit's sparkle wrap and its front-head logo
     if fmt == "usd":
         assert report["frame_start"] == 0 and report["frame_end"] == res.frames - 1
 

@@ -53,6 +53,37 @@ def test_the_users_audio_is_copied_beside_the_usd_and_named_in_it(exports, midi)
     assert len(times) == res.keys and times[0] == 0.0
 
 
+def test_the_usd_keeps_the_base_colour_textures_beside_it(exports):
+    """A finish's or a front head's image is a UsdUVTexture of a PNG in ``<stem>.textures/``, read at the
+    meshes' ``st`` (flipped to USD's bottom-left origin), as the glTF embeds it."""
+    from PIL import Image
+    from pxr import Usd, UsdGeom, UsdShade
+
+    out, _ = exports[".usda"]
+    stage = Usd.Stage.Open(str(out))
+    textured = {}
+    for prim in stage.Traverse():
+        if prim.IsA(UsdShade.Shader) and UsdShade.Shader(prim).GetIdAttr().Get() == "UsdUVTexture":
+            file = UsdShade.Shader(prim).GetInput("file").Get().path
+            textured[str(prim.GetParent().GetPath())] = file
+    assert textured, "no textured material"
+    for material, file in textured.items():
+        assert file.startswith("perf.textures/") and file.endswith(".png")
+        image = np.asarray(Image.open(out.parent / file))
+        assert image.ndim == 3 and image.shape[2] == 3 and image.std() > 1.0, file   # not a flat colour
+        surface = UsdShade.Shader(stage.GetPrimAtPath(f"{material}/surface"))
+        source = surface.GetInput("diffuseColor").GetConnectedSources()[0][0]
+        assert source.source.GetPrim().GetAttribute("info:id").Get() == "UsdUVTexture"
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)
+              and str(UsdShade.MaterialBindingAPI(p).ComputeBoundMaterial()[0].GetPath()) in textured]
+    assert meshes
+    for mesh in meshes:
+        st = np.asarray(UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st").Get())
+        assert st.shape == (len(mesh.GetPointsAttr().Get()), 2) and np.isfinite(st).all()
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]        # no temp folder left
+    assert (out.parent / "perf.textures").stat().st_mode & 0o055       # readable by others, as any file
+
+
 def test_the_bvh_has_a_frame_per_frame_time_and_every_joint(exports, midi):
     out, res = exports[".bvh"]
     text = out.read_text()
