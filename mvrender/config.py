@@ -298,15 +298,15 @@ def load_config(name_or_path: str | Path = "preview", overrides: list[str] | tup
 
 def validate_config(data: dict[str, Any], where: str | Path) -> Config:
     """Validate ``data`` as a Config; the first problem becomes a one-line ConfigError (validation.py)."""
-    return validate(_tuples(data), Config, where, ConfigError)
+    return validate(tuples(data), Config, where, ConfigError)
 
 
-def _tuples(value):
-    """TOML arrays → tuples, recursively (strict models take tuples, and configs are immutable)."""
+def tuples(value):
+    """TOML or JSON arrays → tuples, recursively (strict models take tuples, and configs are immutable)."""
     if isinstance(value, dict):
-        return {k: _tuples(v) for k, v in value.items()}
+        return {k: tuples(v) for k, v in value.items()}
     if isinstance(value, list):
-        return tuple(_tuples(v) for v in value)
+        return tuple(tuples(v) for v in value)
     return value
 
 

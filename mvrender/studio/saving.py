@@ -14,7 +14,7 @@ from pathlib import Path
 
 import tomli_w
 
-from mvrender.config import Config, validate_config
+from mvrender.config import Config, tuples, validate_config
 from mvrender.errors import MvrenderError
 from mvrender.fsio import write_text_atomic
 from mvrender.resources import cache_dir, data_dir
@@ -70,15 +70,6 @@ def _plain(value):
         return {k: _plain(v) for k, v in value.items() if v is not None}
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
-    return value
-
-
-def tuples(value):
-    """JSON or TOML arrays → tuples, recursively (the strict models take tuples)."""
-    if isinstance(value, dict):
-        return {k: tuples(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return tuple(tuples(v) for v in value)
     return value
 
 

@@ -24,12 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from mvrender import pipeline
-from mvrender.config import RIG_NAMES, Config, ConfigError, validate_config
+from mvrender.config import RIG_NAMES, Config, ConfigError, tuples, validate_config
 from mvrender.errors import MvrenderError, SceneError
 from mvrender.scene.builder import collect_parts
 from mvrender.scene.stage import Stage, load_stage
 from mvrender.studio.pose_bench import PoseBench
-from mvrender.studio.saving import stage_toml, tuples
+from mvrender.studio.saving import stage_toml
 from mvrender.studio.scene_data import scene_payload
 from mvrender.tomlio import validate
 

@@ -82,6 +82,13 @@ def _mvrender(installed, *args, cwd):
                           cwd=cwd, env=env, timeout=900)
 
 
+def _python(installed, code: str):
+    """``code`` run by the installed venv's Python, outside the checkout."""
+    bin_dir, env, home, _ = installed
+    return subprocess.run([str(bin_dir / "python"), "-c", code], capture_output=True, text=True, cwd=home,
+                          env=env, timeout=120)
+
+
 def _empty_dir(installed, name: str) -> Path:
     d = installed[2] / name
     d.mkdir()
@@ -91,10 +98,8 @@ def _empty_dir(installed, name: str) -> Path:
 
 @pytest.mark.slow
 def test_the_installed_wheel_imports_from_its_own_files(installed):
-    bin_dir, env, *_ = installed
-    r = subprocess.run([str(bin_dir / "python"), "-c", "import mvrender, mvrender.resources as r; "
-                        "print(mvrender.__file__); print(r.data_dir('kits'))"],
-                       capture_output=True, text=True, cwd=installed[2], env=env, timeout=120)
+    r = _python(installed, "import mvrender, mvrender.resources as r; "
+                "print(mvrender.__file__); print(r.data_dir('kits'))")
     assert r.returncode == 0, r.stderr
     package, kits = r.stdout.split()
     assert str(REPO) not in package and str(REPO) not in kits
@@ -141,10 +146,8 @@ def test_a_pose_library_solved_by_an_installed_tool_goes_to_the_user_cache(insta
 
 @pytest.mark.slow
 def test_the_installed_wheel_carries_the_studio_page(installed):
-    bin_dir, env, *_ = installed
-    r = subprocess.run([str(bin_dir / "python"), "-c", "from mvrender.studio.server import static_files; "
-                        "print(' '.join(f'{k}:{len(v)}' for k, v in sorted(static_files().items())))"],
-                       capture_output=True, text=True, cwd=installed[2], env=env, timeout=120)
+    r = _python(installed, "from mvrender.studio.server import static_files; "
+                "print(' '.join(f'{k}:{len(v)}' for k, v in sorted(static_files().items())))")
     assert r.returncode == 0, r.stderr
     sizes = dict(item.split(":") for item in r.stdout.split())
     for name in ("index.html", "studio.js", "studio.css", "vendor/three.min.js", "vendor/THREE-LICENSE.txt"):
