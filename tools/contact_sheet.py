@@ -1,5 +1,5 @@
 """A contact sheet of a few seconds of a Groove MIDI Dataset performance played by the default (human)
-drummer: frames of one render at even steps, tiled with their times, into docs/contact_sheet.png.
+drummer: frames of one render at even steps, tiled with their times, into docs/contact_sheet.jpg.
 
     .venv/bin/python tools/contact_sheet.py            # about a minute on 2 cores
 """
@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 SONG = REPO / "tests" / "data" / "corpus" / "real_drums" / "gmd_drummer1_session1_1_funk_80_beat_4-4.mid"
-OUT = REPO / "docs" / "contact_sheet.png"
+OUT = REPO / "docs" / "contact_sheet.jpg"
 START_S, STEP_S, COLUMNS, ROWS = 4.0, 1 / 8, 4, 3     # 12 frames, an eighth of a second apart
 SIZE = ["render.width=320", "render.height=180"]
 
@@ -38,7 +38,7 @@ def main() -> int:
         sheet.paste(Image.fromarray(rgb[..., :3]), (x, y))
         draw.text((x + 6, y + 4), f"{t:.3f} s", fill=(255, 255, 255))
     with atomic_path(OUT) as tmp:
-        sheet.save(tmp, format="PNG", optimize=True)
+        sheet.save(tmp, format="JPEG", quality=85, optimize=True)   # small in the repository
     print(f"wrote {OUT.relative_to(REPO)}: {len(times)} frames of {SONG.name} from {START_S:g} s")
     return 0
 

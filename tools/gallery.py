@@ -1,5 +1,5 @@
 """Render the README's gallery: stills of every kit, several rigs, both bodies and the club stage, at the
-preview preset (640×360), into docs/gallery/<name>.png. One command, rerun after any look change:
+preview preset (640×360), into docs/gallery/<name>.jpg. One command, rerun after any look change:
 
     .venv/bin/python tools/gallery.py              # all shots (~2 minutes on 2 cores)
     .venv/bin/python tools/gallery.py rock-front   # only the shots named
@@ -20,6 +20,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "docs" / "gallery"
+JPEG_QUALITY = 85      # the README's pictures stay small in the repository (about 50 KB a still)
 DEMO_MID = REPO / "demo" / "demo.mid"
 
 
@@ -69,7 +70,7 @@ def mannequin_profile(folder: Path) -> Path | None:
 
 
 def shoot(shot: Shot, profile: Path | None) -> Path:
-    """One still of ``shot`` into docs/gallery/, re-saved small (optimised PNG) through atomic_path."""
+    """One still of ``shot`` into docs/gallery/, re-saved small (JPEG, ~50 KB) through atomic_path."""
     from PIL import Image
 
     from mvrender.fsio import atomic_path
@@ -77,11 +78,11 @@ def shoot(shot: Shot, profile: Path | None) -> Path:
 
     req = Request(midi=DEMO_MID, kit=shot.kit, overrides=shot.sets,
                   **({"profile": profile} if profile is not None else {}))
-    target = OUT / f"{shot.name}.png"
+    target = OUT / f"{shot.name}.jpg"
     with tempfile.TemporaryDirectory() as tmp:
         raw = still(req, shot.time_s, Path(tmp) / "still.png")
         with Image.open(raw) as im, atomic_path(target) as part:
-            im.convert("RGB").save(part, format="PNG", optimize=True)
+            im.convert("RGB").save(part, format="JPEG", quality=JPEG_QUALITY, optimize=True)
     return target
 
 
@@ -111,10 +112,10 @@ def write_index() -> None:
 
     lines = ["# Gallery", "", "Stills of the demo song at the preview preset, by `tools/gallery.py`.", ""]
     for shot in SHOTS:
-        if (OUT / f"{shot.name}.png").exists():
+        if (OUT / f"{shot.name}.jpg").exists():
             sets = f" (`{' '.join(shot.sets)}`)" if shot.sets else ""
             lines += [f"**{shot.name}**: {shot.caption} (kit `{shot.kit}`, {shot.time_s:g} s{sets})", "",
-                      f"![{shot.name}]({shot.name}.png)", ""]
+                      f"![{shot.name}]({shot.name}.jpg)", ""]
     write_text_atomic(OUT / "README.md", "\n".join(lines))
 
 
