@@ -569,12 +569,15 @@ def solve_library(kit: Kit, proportions: Proportions | None = None, stroke_heigh
 FEET = ("LF", "RF")
 
 
-def _solve_feet(kit: Kit, sk: Skeleton, base: np.ndarray,
-                stroke_height: float) -> dict[tuple[str, str], tuple[Pose, Pose] | None]:
-    """(DOWN, UP) of every foot's (limb, event type), in the kit's order (None: no pedal for it)."""
+def _solve_feet(kit: Kit, sk: Skeleton, base: np.ndarray, stroke_height: float,
+                seating_only: bool = False) -> dict[tuple[str, str], tuple[Pose, Pose] | None]:
+    """(DOWN, UP) of every foot's (limb, event type), in the kit's order (None: no pedal for it); with
+    ``seating_only``, of the last one per foot alone: the one ``_seated`` (and ``_set_idle``) rests it on."""
     solver = Solver(sk, base, kit_obstacles(kit, sk, base))
-    return {(limb, t): _solve_pair(solver, kit, t, limb, stroke_height)
-            for t, ev in kit.events.items() for limb in ev.limbs if limb in FEET}
+    pairs = [(limb, t) for t, ev in kit.events.items() for limb in ev.limbs if limb in FEET]
+    if seating_only:
+        pairs = list({limb: (limb, t) for limb, t in pairs}.values())
+    return {(limb, t): _solve_pair(solver, kit, t, limb, stroke_height) for limb, t in pairs}
 
 
 def _seated(sk: Skeleton, base: np.ndarray, feet: dict) -> np.ndarray:
@@ -595,10 +598,13 @@ def solve_pose(kit: Kit, limb: str, event_type: str, proportions: Proportions | 
         raise KeyError(f"{kit.name} has no pose for limb {limb} and {event_type}")
     sk = skeleton_for(kit, proportions, grips)
     base = base_angles(sk)
-    feet = _solve_feet(kit, sk, base, stroke_height)
-    pair = (feet.get((limb, event_type)) if limb in FEET else
-            _solve_pair(Solver(sk, base, kit_obstacles(kit, sk, _seated(sk, base, feet))), kit, event_type,
-                        limb, stroke_height))
+    if limb in FEET:                   # the feet clear the base pose's body, as in solve_library
+        pair = _solve_pair(Solver(sk, base, kit_obstacles(kit, sk, base)), kit, event_type, limb,
+                           stroke_height)
+    else:
+        seated = _seated(sk, base, _solve_feet(kit, sk, base, stroke_height, seating_only=True))
+        pair = _solve_pair(Solver(sk, base, kit_obstacles(kit, sk, seated)), kit, event_type, limb,
+                           stroke_height)
     if pair is None:
         raise KeyError(f"{kit.name} has no pedal for limb {limb} and {event_type}")
     return pair
