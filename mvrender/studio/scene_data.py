@@ -13,8 +13,9 @@ What differs from the path-traced frame: the page blends the human's skin bones 
 on the CPU: a software WebGL skins ~10x slower) where the renderer blends dual quaternions
 (``scene.human.skin``), so a strongly twisted forearm thins a little on the page; materials are a base
 colour, a metalness and a roughness read from each BSDF (``preview_material``), without the front heads'
-printed logos; the stage's area lights are directional lights from the same places, without shadows or
-light bouncing; the music-driven cue lights are not shown.
+printed logos; the stage's area lights are spot lights from the same places (in the page's software
+quality: distant lights, every light summed at the vertices), without shadows or light bouncing; the
+music-driven cue lights are not shown; and the page draws the larger meshes decimated (``decimated``).
 """
 
 from __future__ import annotations
@@ -27,8 +28,10 @@ import numpy as np
 from mvrender.animation.motion import Motion
 from mvrender.export.pbr import pbr_of
 from mvrender.scene.builder import SceneParts
+from mvrender.scene.human import vertex_normals
 from mvrender.scene.materials import MATERIALS
 
+PAGE_MIN_FACES = 400       # meshes with fewer triangles go to the page as they are
 SKIN_INFLUENCES = 4        # three.js skins with four bones per vertex; the asset has four
 
 
@@ -107,14 +110,46 @@ def _rgb3(c) -> list[float]:
     return [round(float(x), 4) for x in np.broadcast_to(np.asarray(c, dtype=np.float64), (3,))]
 
 
-def scene_payload(parts: SceneParts) -> tuple[dict, bytes, NodeTable]:
+def decimated(v: np.ndarray, f: np.ndarray, keep: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                   np.ndarray]:
+    """(vertices, normals, faces, source) of mesh (v, f) with about ``keep`` of its triangles: its vertices
+    welded where they coincide (copies on a hard edge or a seam), then collapsed edge by edge in the order
+    of least quadric error (``fast_simplification``); smooth area-weighted normals; ``source[i]`` the
+    original vertex nearest to new vertex i among those collapsed into it (whose skin weights it takes)."""
+    import fast_simplification
+
+    key = np.round(np.asarray(v, dtype=np.float64) / 1e-6).astype(np.int64)
+    _, first, weld = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    wv, wf = v[first].astype(np.float64), weld.reshape(-1)[f]
+    wf = wf[(wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 0] != wf[:, 2])].astype(np.int32)
+    pts, faces, collapses = fast_simplification.simplify(wv, wf, target_reduction=1.0 - keep,
+                                                         return_collapses=True)
+    _, _, into = fast_simplification.replay_simplification(wv.astype(np.float32), wf, collapses)
+    d = np.linalg.norm(wv - pts[into], axis=1)
+    order = np.lexsort((d, into))
+    nearest = order[np.r_[True, into[order][1:] != into[order][:-1]]]    # one per new vertex, in order
+    return (pts.astype(np.float32), vertex_normals(pts, faces).astype(np.float32), faces.astype(np.uint32),
+            first[nearest])
+
+
+def _lighter(v, n, f, keep: float):
+    """(v, n, f, source) of a mesh for the page: decimated to ``keep`` of its triangles when it has more
+    than PAGE_MIN_FACES of them, else as it is (source: every vertex its own)."""
+    if keep >= 1.0 or len(f) <= PAGE_MIN_FACES:
+        return v, n, f, np.arange(len(v))
+    return decimated(v, f, keep)
+
+
+def scene_payload(parts: SceneParts, keep: float = 1.0) -> tuple[dict, bytes, NodeTable]:
     """(manifest, blob, nodes) of the groups of ``parts``. Manifest: {"nodes": [names], "meshes": [{name,
     kind "static"|"rigid"|"skinned", node (rigid: its node), material {colour, metalness, roughness},
     position/normal/index/skinIndex/skinWeight: blob refs}]}; positions and normals (V, 3) float32 metres
     (world; a rigid piece's in its node's frame), index (F, 3) uint32, skinIndex (V, 4) uint16 into the
-    nodes, skinWeight (V, 4) float32."""
+    nodes, skinWeight (V, 4) float32. ``keep`` < 1: every mesh of more than PAGE_MIN_FACES triangles
+    decimated to about that share of them (``decimated``)."""
     blob, meshes, attach = Blob(), [], []
     for name, (v, n, f) in parts.static.items():
+        v, n, f, _ = _lighter(v, n, f, keep)
         meshes.append({"name": name, "kind": "static",
                        "material": preview_material(MATERIALS[parts.static_material[name]]),
                        "position": blob.add(v, np.float32), "normal": blob.add(n, np.float32),
@@ -126,16 +161,18 @@ def scene_payload(parts: SceneParts) -> tuple[dict, bytes, NodeTable]:
                 attach.append(a)
             stop = start + len(lv)
             own = g.faces[np.all((g.faces >= start) & (g.faces < stop), axis=1)] - start
+            start = stop
+            lv, ln, own, _ = _lighter(lv, ln, own, keep)
             meshes.append({"name": f"{name}.{k}", "kind": "rigid", "node": attach.index(a),
                            "material": preview_material(MATERIALS[g.material]),
                            "position": blob.add(lv, np.float32), "normal": blob.add(ln, np.float32),
                            "index": blob.add(own, np.uint32)})
-            start = stop
     body = next(iter(parts.skinned.values())).body if parts.skinned else None
     for name, g in parts.skinned.items():
-        ids = g.vertex_ids
-        meshes.append(_skinned(blob, name, preview_material(g.bsdf), g.body.rest_vertices[ids],
-                               g.body.rest_normals[ids], g.faces, g.body.bones[ids] + len(attach),
+        v, n, f, source = _lighter(g.body.rest_vertices[g.vertex_ids], g.body.rest_normals[g.vertex_ids],
+                                   g.faces, keep)
+        ids = g.vertex_ids[source]
+        meshes.append(_skinned(blob, name, preview_material(g.bsdf), v, n, f, g.body.bones[ids] + len(attach),
                                g.body.weights[ids]))
     nodes = NodeTable(attach, body)
     return {"nodes": nodes.names, "meshes": meshes}, blob.bytes(), nodes

@@ -37,6 +37,7 @@ PAGE_FPS = 60.0            # samples per second of the Motion the page interpola
 CHUNK_S = 4.0              # seconds of Motion per request
 PAGE_DETAIL = 0.3          # the page's mesh detail, at most the config's render.detail (57k triangles
                            # with the rock kit and the human, against 131k at the renderer's 1.0)
+PAGE_KEEP = 0.4            # and its larger meshes decimated to this share of their triangles
 DRAFT = {"width": 480, "height": 270, "spp": 8, "detail": 0.5}   # "Render this frame": a draft still
 
 
@@ -144,7 +145,7 @@ class Studio:
         spec = self.song.profile.spec
         parts = collect_parts(self.song.kit, sk, self.stage, min(PAGE_DETAIL, self.cfg.render.detail),
                               body=spec.body.model, looks=spec.looks)
-        return scene_payload(parts)
+        return scene_payload(parts, PAGE_KEEP)
 
     def chunk(self, i: int) -> bytes:
         """Chunk ``i`` of the song as float32 bytes: (T, N, 16) node matrices (scene_data.NodeTable)."""

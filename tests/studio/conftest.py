@@ -21,8 +21,8 @@ REPO = Path(__file__).resolve().parents[2]
 SONG = REPO / "demo" / "demo.mid"
 AUDIO = REPO / "demo" / "demo.wav"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-BROWSER_ARGS = ["--autoplay-policy=no-user-gesture-required", "--use-angle=swiftshader",
-                "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist", "--mute-audio"]
+BROWSER_ARGS = ["--autoplay-policy=no-user-gesture-required", "--enable-unsafe-swiftshader",
+                "--ignore-gpu-blocklist", "--mute-audio"]     # Chromium's own choices here (bench/studio.py)
 TINY = ["--set", "render.width=64", "--set", "render.height=36", "--set", "render.spp=2",
         "--set", "render.motion_blur=0.0", "--set", "render.detail=0.4"]
 

@@ -68,3 +68,29 @@ def test_a_plain_name_stays_in_its_folder(tmp_path):
     root = tmp_path.resolve()
     assert SaveRoots(tmp_path).file("configs", "my-look.v2") == root / "configs" / "my-look.v2.toml"
     assert SaveRoots(tmp_path).file("scenes", "club.toml") == root / "scenes" / "club.toml"
+
+
+def test_the_pages_meshes_are_decimated_close_to_the_renderers_with_their_own_skin_weights():
+    """The page draws the larger meshes at PAGE_KEEP of their triangles (a software WebGL's frame time
+    goes with them); the decimated skin stays on the body's surface and takes the skin weights of the
+    original vertex it sits on."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    from mvrender.animation.skeleton import build_skeleton
+    from mvrender.scene.human import HumanBody, human_groups
+    from mvrender.studio.scene_data import decimated
+
+    skeleton = build_skeleton((0.0, 0.56, 0.35))
+    skin = {g.name: g for g in human_groups(skeleton)}["human_skin"]
+    body: HumanBody = skin.body
+    v, f = body.rest_vertices[skin.vertex_ids], skin.faces
+    dv, dn, df, source = decimated(v, f, 0.4)
+    assert 0.3 * len(f) < len(df) <= 0.42 * len(f)
+    assert df.max() < len(dv) == len(source) and np.allclose(np.linalg.norm(dn, axis=1), 1.0, atol=1e-5)
+    surface, _ = trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False), 400_000, seed=1)
+    gap = cKDTree(surface).query(dv)[0]        # to the nearest of points ~2 mm apart on the renderer's skin
+    assert np.percentile(gap, 99) < 0.0025 and gap.max() < 0.005   # metres (sampling alone: 1.2, 2.3 mm)
+    assert np.linalg.norm(dv - v[source], axis=1).max() < 0.025       # weights from a vertex close by
+    area = trimesh.Trimesh(dv, df, process=False).area / trimesh.Trimesh(v, f, process=False).area
+    assert 0.97 < area < 1.01

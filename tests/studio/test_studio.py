@@ -78,7 +78,7 @@ def test_the_page_loads_without_console_errors_and_two_times_show_the_kit_differ
     _seek(page, 9.0)
     b = _png(page.page.locator("#live").screenshot())
     assert page.errors == []
-    assert drawn > 40_000                                 # the kit and the drummer, not an empty stage
+    assert drawn > 15_000                     # the kit and the drummer (decimated), not an empty stage
     assert a.std() > 20 and b.std() > 20                  # a picture, not a cleared canvas
     changed = np.abs(a - b).max(axis=2) > 40
     assert changed.mean() > 0.003                         # the drummer's arms and sticks moved
@@ -302,6 +302,28 @@ def test_lights_edited_in_the_page_save_as_a_stage_that_the_saved_config_names(p
     assert cfg.stage == "project/scenes/lit-stage.toml"          # as a render from the project names it
     stage = load_stage(server.root / cfg.stage)
     assert stage.lights[0].radiance == 3.5 and stage.name == "lit-stage"
+
+
+def test_a_light_applied_in_the_page_lights_the_live_view(page):
+    """The live view draws the stage's lights as edited (in the software quality, summed at the vertices):
+    the key panel four times as bright lights the kit and the drummer brighter."""
+    _seek(page, 3.0)
+    before = _png(page.page.locator("#live").screenshot())
+    page.page.click("nav button[data-tab=lights]")
+    radiance = page.page.locator('input[data-key="lights.0.radiance"]')
+    old = radiance.input_value()
+    for value, name in ((str(4 * float(old)), "brighter"), (old, "as before")):
+        radiance.fill(value)
+        radiance.dispatch_event("change")
+        page.js("() => { document.getElementById('message').textContent = ''; }")
+        page.page.click("#apply-lights")
+        page.wait_text("#message", "applied")
+        page.settle(3)
+        if name == "brighter":
+            after = _png(page.page.locator("#live").screenshot())
+    lit = before.mean(axis=2) > 30                               # the kit and the drummer, not the dark
+    assert lit.mean() > 0.2
+    assert after.mean(axis=2)[lit].mean() > before.mean(axis=2)[lit].mean() + 15
 
 
 def test_the_server_logged_no_error(server):

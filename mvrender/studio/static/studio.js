@@ -107,14 +107,55 @@ function pickQuality(gl) {
   quality = /swiftshader|llvmpipe|software/i.test(name) ? "fast" : "full";
 }
 
+// fast: every light summed at the vertices, tone mapped there too, so a pixel costs one interpolation (a
+// software WebGL fills ~20 Mpixel/s: per-pixel Lambert cost 45 ms a frame here, this about half of it).
+// Up to MAX_LIGHTS distant lights (w = 0: the direction towards it) and spots (w = 1: its position)
+const MAX_LIGHTS = 8;
+const lit = {
+  sky: { value: new THREE.Color() }, ground: { value: new THREE.Color() }, nLights: { value: 0 },
+  lightPos: { value: Array.from({ length: MAX_LIGHTS }, () => new THREE.Vector4()) },
+  lightColour: { value: Array.from({ length: MAX_LIGHTS }, () => new THREE.Color()) },
+  lightAxis: { value: Array.from({ length: MAX_LIGHTS }, () => new THREE.Vector4()) },   // w: cos outer
+  lightInner: { value: new Array(MAX_LIGHTS).fill(1) },
+  toneMappingExposure: { value: 1 },
+};
+const VERTEX_LIT = `
+#define MAX_LIGHTS ${MAX_LIGHTS}
+#include <common>
+#include <tonemapping_pars_fragment>
+#include <colorspace_pars_fragment>
+uniform vec3 albedo, sky, ground;
+uniform int nLights;
+uniform vec4 lightPos[MAX_LIGHTS], lightAxis[MAX_LIGHTS];
+uniform vec3 lightColour[MAX_LIGHTS];
+uniform float lightInner[MAX_LIGHTS];
+varying vec3 vColour;
+void main() {
+  vec4 world = modelMatrix * vec4(position, 1.0);
+  vec3 n = normalize(mat3(modelMatrix) * normal);
+  vec3 E = mix(ground, sky, 0.5 * n.y + 0.5);
+  for (int i = 0; i < MAX_LIGHTS; i++) {
+    if (i >= nLights) break;
+    vec3 L = lightPos[i].xyz - world.xyz * lightPos[i].w;
+    float fall = lightPos[i].w > 0.5 ? 1.0 / max(dot(L, L), 0.01) : 1.0;
+    L = normalize(L);
+    if (lightPos[i].w > 0.5) fall *= smoothstep(lightAxis[i].w, lightInner[i], dot(-L, lightAxis[i].xyz));
+    E += lightColour[i] * max(dot(n, L), 0.0) * fall;
+  }
+  vColour = sRGBTransferOETF(vec4(ACESFilmicToneMapping(albedo * E * RECIPROCAL_PI), 1.0)).rgb;
+  gl_Position = projectionMatrix * viewMatrix * world;
+}`;
+const FLAT = "varying vec3 vColour;\nvoid main() { gl_FragColor = vec4(vColour, 1.0); }";
+
 function material(m) {
-  // physically based on a GPU; fast: Lambert shading, half the pixels (a software WebGL fills ~20 Mpixel/s)
+  // physically based on a GPU; fast (a software renderer): lit at the vertices, half the pixels
   const color = new THREE.Color().setRGB(...m.colour);
   if (!fast()) {
     return new THREE.MeshStandardMaterial({ color, metalness: m.metalness, roughness: m.roughness });
   }
   if (m.metalness > 0.5) color.multiplyScalar(0.6);
-  return new THREE.MeshLambertMaterial({ color });
+  return new THREE.ShaderMaterial({ uniforms: { ...lit, albedo: { value: color } }, vertexShader: VERTEX_LIT,
+    fragmentShader: FLAT, toneMapped: false });
 }
 
 function buildMeshes(manifest, blob) {
@@ -175,11 +216,32 @@ function skin({ mesh, rest }, M) {
   N.needsUpdate = true;
 }
 
+// a dim sky over a warm floor: the fast quality's stand-in for the renders' environment and bounce light
+const HEMISPHERE = { sky: new THREE.Color(0xbfc6d0), ground: new THREE.Color(0x5a4a40), intensity: 0.9 };
+
+function vertexLights(panels, spots) {
+  // the fast quality's lights into the vertex shader's uniforms (the lights past MAX_LIGHTS left out)
+  lit.sky.value.copy(HEMISPHERE.sky).multiplyScalar(HEMISPHERE.intensity);
+  lit.ground.value.copy(HEMISPHERE.ground).multiplyScalar(HEMISPHERE.intensity);
+  const all = [...panels, ...spots].slice(0, MAX_LIGHTS);
+  all.forEach((l, i) => {
+    lit.lightColour.value[i].copy(l.colour);
+    if (l.direction) lit.lightPos.value[i].set(...l.direction.toArray(), 0);
+    else {
+      lit.lightPos.value[i].set(...l.position, 1);
+      const axis = new THREE.Vector3(...l.target).sub(new THREE.Vector3(...l.position)).normalize();
+      lit.lightAxis.value[i].set(...axis.toArray(), Math.cos(l.cone));
+      lit.lightInner.value[i] = Math.cos(l.cone * (1 - l.penumbra));
+    }
+  });
+  lit.nLights.value = all.length;
+}
+
 function stageLights() {
   // an area light (radiance L over an area A) as a spot of intensity L·A on its axis, fading to the sides
   // like the panel's cosine lobe and with the square of the distance; the stage's spots as they are.
-  // Fast (a software WebGL): a panel is a directional light giving its target the same L·A/d², at half
-  // the cost per pixel of a spot (measured in headless Chromium: 40 ms a frame against 83)
+  // Fast (a software WebGL): a panel is a distant light giving its target the same L·A/d², and every
+  // light is summed at the vertices
   scene.children.filter((o) => o.userData.stage).forEach((o) => { scene.remove(o); o.dispose?.(); });
   const s = info.stage;
   const add = (light, from, at) => {
@@ -188,17 +250,21 @@ function stageLights() {
     light.target.position.set(...at);
     scene.add(light, light.target);
   };
+  const panels = [], spots = [];
   for (const l of s.lights || []) {
     const colour = new THREE.Color().setRGB(...l.colour);
     const power = l.radiance * l.size[0] * l.size[1];
-    const d2 = l.position.reduce((acc, p, k) => acc + (p - l.target[k]) ** 2, 0);
-    add(fast() ? new THREE.DirectionalLight(colour, power / Math.max(d2, 1e-6))
-      : new THREE.SpotLight(colour, power, 0, Math.PI * 0.47, 1, 2), l.position, l.target);
+    const d = new THREE.Vector3(...l.position).sub(new THREE.Vector3(...l.target));
+    if (fast()) panels.push({ colour: colour.multiplyScalar(power / Math.max(d.lengthSq(), 1e-6)),
+      direction: d.normalize() });
+    else add(new THREE.SpotLight(colour, power, 0, Math.PI * 0.47, 1, 2), l.position, l.target);
   }
   for (const sp of s.spots || []) {
-    add(new THREE.SpotLight(new THREE.Color().setRGB(...sp.colour), sp.intensity, 0, sp.cone * Math.PI / 180,
-      0.3, 2), sp.position, sp.target);
+    const colour = new THREE.Color().setRGB(...sp.colour).multiplyScalar(sp.intensity);
+    if (fast()) spots.push({ ...sp, colour, cone: sp.cone * Math.PI / 180, penumbra: 0.3 });
+    else add(new THREE.SpotLight(colour, 1, 0, sp.cone * Math.PI / 180, 0.3, 2), sp.position, sp.target);
   }
+  if (fast()) vertexLights(panels, spots);
   scene.environmentIntensity = 0.25 + 4 * (s.environment || 0);
   studio.version++;
 }
@@ -210,13 +276,14 @@ async function buildScene() {
   renderer = new THREE.WebGLRenderer({ canvas: $("live"), antialias: false,
     powerPreference: "high-performance" });
   pickQuality(renderer.getContext());
-  renderer.setPixelRatio(fast() ? 0.5 : 1);
+  const scale = parseFloat(params.get("scale"));        // the drawing buffer's pixels per view pixel
+  renderer.setPixelRatio(scale > 0 && scale <= 2 ? scale : fast() ? 0.5 : 1);
   renderer.toneMapping = THREE.ACESFilmicToneMapping;
   renderer.toneMappingExposure = Math.pow(2, info.config.render?.exposure ?? 0);
+  lit.toneMappingExposure.value = renderer.toneMappingExposure;
   scene = new THREE.Scene();
   scene.background = new THREE.Color(0x101012);
-  if (fast()) scene.add(new THREE.HemisphereLight(0xbfc6d0, 0x5a4a40, 0.9));
-  else scene.environment = new THREE.PMREMGenerator(renderer).fromScene(new RoomEnvironment(), 0.04).texture;
+  if (!fast()) scene.environment = new THREE.PMREMGenerator(renderer).fromScene(new RoomEnvironment(), 0.04).texture;
   buildMeshes(manifest, blob);
   stageLights();
   camera = new THREE.PerspectiveCamera(40, 16 / 9, 0.05, 100);
@@ -302,8 +369,18 @@ function frame() {
     studio.frames++;
     drawn = state;
   }
-  $("clock").textContent = clockText(t);
-  drawTimeline(t);
+  showTime(t);
+}
+
+let shownClock = "", shownHead = -1;
+function showTime(t) {
+  // the clock's text and the playhead's place, touched only when they change (each touch costs the page a
+  // paint; the playhead is a layer the compositor moves, the timeline under it is drawn when it changes)
+  const text = clockText(t);
+  if (text !== shownClock) { $("clock").textContent = text; shownClock = text; }
+  drawTimeline();
+  const x = Math.round(t / info.duration_s * $("timeline").clientWidth);
+  if (x !== shownHead) { $("playhead").style.transform = `translateX(${x}px)`; shownHead = x; }
 }
 
 function clockText(t) {
@@ -322,8 +399,16 @@ function rigColour(name) {
   return RIG_COLOURS[name];
 }
 
-function drawTimeline(t) {
+let drawnTimeline = "";
+function drawTimeline() {
+  // the bars, events, shots, loop range and camera keys: drawn again only when one of them (or the width)
+  // changed; the playhead moves over them by itself
   const c = $("timeline"), g = c.getContext("2d");
+  const keys = configEdits["camera.path"] || info.config.camera?.path || [];
+  const state = [c.clientWidth, $("loop").checked, $("loop-from").value, $("loop-to").value,
+    keys.map((k) => k.time).join(",")].join("|");
+  if (state === drawnTimeline) return;
+  drawnTimeline = state;
   if (c.width !== c.clientWidth) c.width = c.clientWidth;
   const W = c.width, H = c.height, x = (s) => s / info.duration_s * W;
   g.clearRect(0, 0, W, H);
@@ -343,10 +428,9 @@ function drawTimeline(t) {
   g.fillStyle = "#9ab";
   info.events.forEach((e) => g.fillRect(x(e.t), rows[e.limb] ?? 22, 1, 6));
   g.fillStyle = "#fc6";
-  for (const k of configEdits["camera.path"] || info.config.camera?.path || []) {
+  for (const k of keys) {
     if (k.time !== undefined) g.fillRect(x(k.time) - 2, H - 8, 5, 8);
   }
-  g.fillStyle = "#fff"; g.fillRect(x(t), 0, 2, H);
 }
 
 function seekFromTimeline(ev) {
