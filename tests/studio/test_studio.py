@@ -226,6 +226,36 @@ def test_a_pose_edit_saved_from_the_page_changes_the_pose_file_and_the_still_and
     page.page.wait_for_function("window.studio.lastPose.distance_mm < 1")
 
 
+def test_dragging_the_tip_with_the_mouse_moves_it_and_the_ik_follows(page):
+    """A real drag in the live view: press on the gizmo at the stick tip, move the mouse 60 px up, let go;
+    the tip leaves the hit point and the arm's angles follow it."""
+    page.page.click("nav button[data-tab=pose]")
+    page.page.select_option("#pose-limb", "R")
+    page.page.select_option("#pose-type", "HIGHTOM")
+    page.page.select_option("#pose-table", "down")
+    page.page.click("#pose-drag")
+    page.page.wait_for_function("window.studio.lastPose && window.studio.lastPose.distance_mm < 3")
+    page.settle(3)
+    sliders = "() => [...document.querySelectorAll('#sliders input')].map((e) => +e.value)"
+    before, angles = page.js("window.studio.lastPose"), page.js(sliders)
+    box = page.page.locator("#live").bounding_box()
+    ndc = page.js("""() => { const s = window.studio.three;
+        const p = s.scene.getObjectByName('tip-marker').position.clone().project(s.camera);
+        return [p.x, p.y]; }""")
+    x, y = box["x"] + (ndc[0] + 1) / 2 * box["width"], box["y"] + (1 - ndc[1]) / 2 * box["height"]
+    page.page.mouse.move(x, y)
+    page.page.mouse.down()
+    for k in range(1, 13):
+        page.page.mouse.move(x, y - 5 * k)
+    page.page.mouse.up()
+    page.page.wait_for_function("d => window.studio.lastPose.distance_mm > d + 20", arg=before["distance_mm"])
+    after = page.js("window.studio.lastPose")
+    assert after["tip"][1] > before["tip"][1] + 0.02                    # up, in metres
+    moved = np.abs(np.subtract(page.js(sliders), angles)).max()
+    assert moved > 1.0                                                  # degrees: the arm followed
+    page.page.click("#pose-leave")
+
+
 def test_the_pose_editor_reports_collisions_and_follows_a_dragged_tip(server):
     status, info = _request(server, "GET", "/api/info")
     entry = next(p for p in info["poses"]

@@ -296,6 +296,7 @@ async function buildScene() {
   for (const [name, colour] of [["tip", 0x44ddff], ["hit", 0xff4444]]) {
     markers[name] = new THREE.Mesh(new THREE.SphereGeometry(0.012, 12, 8),
       new THREE.MeshBasicMaterial({ color: colour, depthTest: false }));
+    markers[name].name = `${name}-marker`;
     markers[name].visible = false;
     markers[name].renderOrder = 10;
     scene.add(markers[name]);
