@@ -15,7 +15,8 @@ on the CPU: a software WebGL skins ~10x slower) where the renderer blends dual q
 colour, a metalness and a roughness read from each BSDF (``preview_material``), without the front heads'
 printed logos; the stage's area lights are spot lights from the same places (in the page's software
 quality: distant lights, every light summed at the vertices), without shadows or light bouncing; the
-music-driven cue lights are not shown; and the page draws the larger meshes decimated (``decimated``).
+music-driven cue spots follow the intensities the render writes (``Studio.cue_chunk``); and the page
+draws the larger meshes decimated and the large flat panels cut finer (``_lighter``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from mvrender.scene.builder import SceneParts
 from mvrender.scene.human import vertex_normals
 from mvrender.scene.materials import MATERIALS
 
-PAGE_MIN_FACES = 400       # meshes with fewer triangles go to the page as they are
+PAGE_MIN_FACES = 400       # meshes with fewer triangles are not decimated for the page
+PAGE_MAX_EDGE = 1.0        # metres: the longest edge of a few-triangle mesh on the page (see _lighter)
 SKIN_INFLUENCES = 4        # three.js skins with four bones per vertex; the asset has four
 
 
@@ -134,10 +136,26 @@ def decimated(v: np.ndarray, f: np.ndarray, keep: float) -> tuple[np.ndarray, np
 
 def _lighter(v, n, f, keep: float):
     """(v, n, f, source) of a mesh for the page: decimated to ``keep`` of its triangles when it has more
-    than PAGE_MIN_FACES of them, else as it is (source: every vertex its own)."""
-    if keep >= 1.0 or len(f) <= PAGE_MIN_FACES:
+    than PAGE_MIN_FACES of them; a mesh of few large triangles (the floor, the backdrop) cut into
+    triangles of edges up to PAGE_MAX_EDGE, so light summed at the vertices still shows a spot's pool;
+    else as it is (source: every vertex its own)."""
+    if keep >= 1.0:
         return v, n, f, np.arange(len(v))
-    return decimated(v, f, keep)
+    if len(f) > PAGE_MIN_FACES:
+        return decimated(v, f, keep)
+    edges = np.linalg.norm(v[f] - v[np.roll(f, 1, axis=1)], axis=2)
+    big = edges.min(axis=1) > PAGE_MAX_EDGE / 3          # a panel's faces, not the slivers of its sides
+    if not big.any():
+        return v, n, f, np.arange(len(v))
+    import trimesh.remesh
+
+    sv, sf, index = trimesh.remesh.subdivide_to_size(v, f[big], PAGE_MAX_EDGE, return_index=True)
+    sf = np.concatenate([sf, f[~big]])
+    # each new vertex on a face of the original: the normal of that face's first vertex (a flat panel's)
+    face_of = np.zeros(len(sv), dtype=np.int64)
+    face_of[sf.reshape(-1)] = np.repeat(np.arange(len(sf)), 3)
+    source = np.concatenate([f[big][index, 0], f[~big][:, 0]])[face_of]
+    return sv.astype(np.float32), n[source], sf.astype(np.uint32), source
 
 
 def scene_payload(parts: SceneParts, keep: float = 1.0) -> tuple[dict, bytes, NodeTable]:

@@ -5,6 +5,7 @@ GET  /api/info              the song, timeline, rigs, config, stage and poses (J
 GET  /api/scene.json|.bin   the meshes (scene_data.scene_payload)
 GET  /api/chunk/<i>         Motion chunk i: (T, N, 16) float32 node matrices
 GET  /api/camera/<i>?rig=R  the camera of rig R over chunk i: (T, 10) float32
+GET  /api/cues/<i>          the cue spots' intensities over chunk i: (T, S, 3) float32
 GET  /api/audio.wav         the song's audio (byte ranges, so the page can seek)
 POST /api/apply | /api/save the edited config and stage: used, or written (configs/, scenes/)
 POST /api/pose/{eval,follow,loop,save,revert}   the pose editor (pose_bench.PoseBench)
@@ -147,10 +148,10 @@ class Handler(BaseHTTPRequestHandler):
             return self._send(200, studio.scene[1], "application/octet-stream")
         if path == "/api/audio.wav":
             return self._audio()
-        m = re.fullmatch(r"/api/(chunk|camera)/(\d{1,6})", path)
+        m = re.fullmatch(r"/api/(chunk|camera|cues)/(\d{1,6})", path)
         if m:
-            i = int(m.group(2))
-            data = (studio.chunk(i) if m.group(1) == "chunk"
+            i, kind = int(m.group(2)), m.group(1)
+            data = (studio.chunk(i) if kind == "chunk" else studio.cue_chunk(i) if kind == "cues"
                     else studio.camera_chunk(i, query.get("rig", ["auto"])[0]))
             return self._send(200, data, "application/octet-stream")
         self._error(404, f"no such page: {path}")

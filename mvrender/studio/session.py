@@ -71,6 +71,7 @@ class Studio:
         self.render_lock = threading.Lock()
         self._chunks: dict[int, bytes] = {}
         self._cameras: dict[tuple[int, str], bytes] = {}
+        self._cues: dict[int, bytes] = {}
         self._stagings: dict[str, object] = {}
         self._draft: tuple[str, object] | None = None      # (the look it was loaded for, DraftRenderer)
         self.poses = PoseBench(song)
@@ -170,6 +171,21 @@ class Studio:
                 self._cameras[key] = out.astype(np.float32).tobytes()
             return self._cameras[key]
 
+    def cue_chunk(self, i: int) -> bytes:
+        """The music-driven cue spots (``info()["cues"]``, in that order) over chunk ``i`` as float32
+        bytes (T, S, 3): each spot's RGB intensity (``scene.lights.LightCues.at``, as the render writes)."""
+        times = self.chunk_times(i)
+        with self.lock:
+            if i not in self._cues:
+                cues = self.staging("auto").cues
+                out = np.zeros((len(times), len(cues.spots), 3), dtype=np.float32)
+                for k, t in enumerate(times):
+                    at = cues.at(float(t))
+                    for s, spot in enumerate(cues.spots):
+                        out[k, s] = at[spot.name][0]
+                self._cues[i] = out.tobytes()
+            return self._cues[i]
+
     def staging(self, rig: str):
         """The Staging (scene.view) of the current config with ``camera.rig = rig``."""
         from mvrender.scene.view import Staging
@@ -204,6 +220,8 @@ class Studio:
             "config": self.cfg.model_dump(mode="json", exclude_none=True),
             "config_name": self.cfg.name,
             "stage": self.stage.model_dump(mode="json", exclude_none=True),
+            "cues": [{"name": s.name, "position": list(s.position), "target": list(s.target), "cone": s.cone}
+                     for s in self.staging("auto").cues.spots],
             "poses": self.poses.entries(),
             "draft": DRAFT,
         }
@@ -234,6 +252,7 @@ class Studio:
         with self.lock:
             self.cfg, self.stage = cfg, stage
             self._cameras.clear()
+            self._cues.clear()
             self._stagings.clear()
 
     # -- "Render this frame" -----------------------------------------------------------------------------

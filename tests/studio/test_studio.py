@@ -356,6 +356,32 @@ def test_a_light_applied_in_the_page_lights_the_live_view(page):
     assert after.mean(axis=2)[lit].mean() > before.mean(axis=2)[lit].mean() + 15
 
 
+def test_music_driven_cue_lights_show_in_the_live_view(page, server):
+    """Cues switched on in the page: the server sends each cue spot's intensity over every chunk (as the
+    render writes them) and the live view shows the colour wash; switched off, it is gone again."""
+    _seek(page, 6.0)
+    page.page.click("nav button[data-tab=lights]")
+    shots = []
+    for on in (False, True, False):       # (the first Apply also applies the edits of the tests above)
+        page.page.set_checked("#cues-enabled", not on)              # (a change event either way)
+        page.page.set_checked("#cues-enabled", on)
+        page.js("() => { document.getElementById('message').textContent = ''; }")
+        page.page.click("#apply-lights")
+        page.wait_text("#message", "applied")
+        page.settle(4)
+        shots.append(_png(page.page.locator("#live").screenshot()))
+        if on:
+            cues = page.js("window.studio.info.cues.map((c) => c.name)")
+            status, data = _request(server, "GET", "/api/cues/1")
+    assert status == 200 and {"cue_wash_0", "cue_wash_1", "cue_wash_2"} <= set(cues)
+    level = np.frombuffer(data, "<f4").reshape(-1, len(cues), 3)
+    assert len(level) == 4 * 60 + 1 and level[:, cues.index("cue_wash_2")].max() > 1.0
+    assert page.js("window.studio.info.cues.length") == 0
+    before, lit, after = shots
+    assert np.abs(lit - before).max(axis=2).mean() > 3                  # the wash lit the stage
+    assert np.abs(after - before).max(axis=2).mean() < 0.5              # and off again
+
+
 def test_the_server_logged_no_error(server):
     """Last in this file: nothing the tests above asked for raised inside the server (a bug answers 500
     and prints its traceback there)."""

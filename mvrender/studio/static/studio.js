@@ -13,7 +13,7 @@ window.studio = studio;
 
 let info, nodes, renderer, scene, camera, orbit, drag, audio;
 let viewMode = "rig", rig = "auto";
-const chunks = new Map(), cameras = new Map(), pending = new Set();
+const chunks = new Map(), cameras = new Map(), cueChunks = new Map(), pending = new Set();
 const configEdits = {}, stageEdits = {};
 const clock = { audio: 0, wall: 0 };
 const pose = { on: false, entry: null, angles: null, loop: null, loopStart: 0, busy: false, again: false,
@@ -91,6 +91,11 @@ function cameraAt(t) {
   return sample(t, cameras, (i) => `${rig}:${i}`, url, 10);
 }
 
+function cuesAt(t) {             // (S·3,) RGB intensities of the music-driven cue spots, or null while loading
+  if (!info.cues.length) return new Float32Array(0);
+  return sample(t, cueChunks, (i) => i, (i) => `/api/cues/${i}`, info.cues.length * 3);
+}
+
 // -- the scene ----------------------------------------------------------------------------------------------
 function attribute(blob, ref, size) {
   const T = { f32: Float32Array, u32: Uint32Array, u16: Uint16Array }[ref.type];
@@ -110,7 +115,7 @@ function pickQuality(gl) {
 // fast: every light summed at the vertices, tone mapped there too, so a pixel costs one interpolation (a
 // software WebGL fills ~20 Mpixel/s: per-pixel Lambert cost 45 ms a frame here, this about half of it).
 // Up to MAX_LIGHTS distant lights (w = 0: the direction towards it) and spots (w = 1: its position)
-const MAX_LIGHTS = 8;
+const MAX_LIGHTS = 16;
 const lit = {
   sky: { value: new THREE.Color() }, ground: { value: new THREE.Color() }, nLights: { value: 0 },
   lightPos: { value: Array.from({ length: MAX_LIGHTS }, () => new THREE.Vector4()) },
@@ -220,7 +225,8 @@ function skin({ mesh, rest }, M) {
 const HEMISPHERE = { sky: new THREE.Color(0xbfc6d0), ground: new THREE.Color(0x5a4a40), intensity: 0.9 };
 
 function vertexLights(panels, spots) {
-  // the fast quality's lights into the vertex shader's uniforms (the lights past MAX_LIGHTS left out)
+  // the fast quality's lights into the vertex shader's uniforms (the lights past MAX_LIGHTS left out);
+  // the cue spots last (their colours written each frame, setCues)
   lit.sky.value.copy(HEMISPHERE.sky).multiplyScalar(HEMISPHERE.intensity);
   lit.ground.value.copy(HEMISPHERE.ground).multiplyScalar(HEMISPHERE.intensity);
   const all = [...panels, ...spots].slice(0, MAX_LIGHTS);
@@ -235,6 +241,23 @@ function vertexLights(panels, spots) {
     }
   });
   lit.nLights.value = all.length;
+  return all.findIndex((l) => l.cue !== undefined);
+}
+
+// the cue spots as they are drawn: fast, their first slot in the vertex lights; full, their SpotLights
+const cueLights = { slot: -1, spots: [] };
+
+function setCues(t) {
+  // every cue spot at its intensity at t (false while the chunk is loading)
+  const c = cuesAt(t);
+  if (!c) return false;
+  info.cues.forEach((_, k) => {
+    const colour = fast() ? lit.lightColour.value[cueLights.slot + k] : cueLights.spots[k]?.color;
+    if (colour && (fast() ? cueLights.slot + k < lit.nLights.value : true)) {
+      colour.setRGB(c[3 * k], c[3 * k + 1], c[3 * k + 2]);
+    }
+  });
+  return true;
 }
 
 function stageLights() {
@@ -264,7 +287,18 @@ function stageLights() {
     if (fast()) spots.push({ ...sp, colour, cone: sp.cone * Math.PI / 180, penumbra: 0.3 });
     else add(new THREE.SpotLight(colour, 1, 0, sp.cone * Math.PI / 180, 0.3, 2), sp.position, sp.target);
   }
-  if (fast()) vertexLights(panels, spots);
+  cueLights.spots = [];
+  cuedAt = null;
+  for (const [k, cue] of info.cues.entries()) {          // dark until setCues writes them
+    const cone = cue.cone * Math.PI / 180;
+    if (fast()) spots.push({ ...cue, colour: new THREE.Color(0, 0, 0), cone, penumbra: 0.25, cue: k });
+    else {
+      const light = new THREE.SpotLight(new THREE.Color(0, 0, 0), 1, 0, cone, 0.25, 2);
+      add(light, cue.position, cue.target);
+      cueLights.spots.push(light);
+    }
+  }
+  if (fast()) cueLights.slot = vertexLights(panels, spots);
   scene.environmentIntensity = 0.25 + 4 * (s.environment || 0);
   studio.version++;
 }
@@ -343,6 +377,7 @@ function setFov(fovX) {          // Mitsuba's fov is across the width; three.js'
 
 let drawn = "";      // what the last drawn frame showed: a paused, unchanged view is not drawn again
 let posedAt = null;  // the song time the drummer was last posed at (null: pose it again)
+let cuedAt = null;   // the song time the cue spots were last set at (null: set them again)
 
 function frame() {
   requestAnimationFrame(frame);
@@ -357,6 +392,9 @@ function frame() {
   } else if (!pose.on && posedAt !== t) {
     const m = motionAt(t);
     if (m) { setNodes(m); posedAt = t; studio.version++; } else moving = true;   // loading: try again
+  }
+  if (info.cues.length && !pose.on && cuedAt !== t) {
+    if (setCues(t)) { cuedAt = t; studio.version++; } else moving = true;   // the cues' chunk: loading
   }
   if (viewMode === "rig") {
     const c = cameraAt(t);
@@ -498,7 +536,7 @@ async function apply() {
   try {
     const r = await api("/api/apply", { config: configEdits, stage: stageEdits });
     info = { ...info, ...(await r.json()) };
-    cameras.clear();
+    cameras.clear(); cueChunks.clear();
     const chosen = configEdits["camera.rig"];
     if (chosen && info.rigs.includes(chosen)) rig = chosen;
     fillRigs();
@@ -779,7 +817,8 @@ async function main() {
   studio.three = { THREE, renderer, scene, camera };
   studio.quality = quality;
   studio.loaded = (t) => motionAt(t) !== null && (viewMode !== "rig" || cameraAt(t) !== null);
-  studio.time = songTime; studio.audio = audio; studio.info = info; studio.camera = viewCamera;
+  studio.time = songTime; studio.audio = audio; studio.camera = viewCamera;
+  Object.defineProperty(studio, "info", { get: () => info });      // the current one (Apply replaces it)
   studio.ready = true;
 }
 
