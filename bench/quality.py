@@ -27,7 +27,9 @@ from mvrender import pipeline
 from mvrender.resources import cache_dir
 from mvrender.video.compare import relative_mse, ssim
 
-ROWS = [  # name, config, overrides
+# the continuous blur the sub-frames stand for: the rows marked with it are compared with this look
+TRUE_BLUR = ("render.motion_samples=32", "render.motion_streaks=false")
+ROWS = [  # name, config, overrides[, the reference's look when not the row's own]
     ("draft", "draft", []),
     ("preview", "preview", []),
     ("preview + aux", "preview", ["render.denoise_aux=true"]),
@@ -37,6 +39,12 @@ ROWS = [  # name, config, overrides
     ("preview 8 spp + aux", "preview", ["render.spp=8", "render.denoise_aux=true"]),
     ("preview, OIDN high", "preview", ["render.denoise_quality=high"]),
     ("preview, no denoise", "preview", ["render.denoise=off"]),
+    ("preview", "preview", [], TRUE_BLUR),
+    ("2 sub-frames, ghosts (the old preview)", "preview",
+     ["render.motion_samples=2", "render.motion_streaks=false"], TRUE_BLUR),
+    ("2 sub-frames + streaks", "preview", ["render.motion_samples=2", "render.motion_streaks=true"],
+     TRUE_BLUR),
+    ("2 sub-frames, ghosts", "preview", ["render.motion_samples=2", "render.motion_streaks=false"]),
 ]
 LOOK_KEYS = ("render.spp", "render.denoise", "render.denoise_quality", "render.denoise_aux")
 
@@ -77,6 +85,8 @@ def main() -> int:
     ap.add_argument("--ref-spp", type=int, default=1024)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--rows", type=str, default=None, help="comma-separated row numbers (default: all)")
+    ap.add_argument("--crop", type=str, default="260,50,440,170",
+                    help="x0,y0,x1,y1 of 640x360 for the 'moving' relMSE (default: the demo's hands)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     req = pipeline.demo_request() if args.song is None else pipeline.Request(midi=args.song)
@@ -85,9 +95,10 @@ def main() -> int:
     rows = ROWS if args.rows is None else [ROWS[int(k)] for k in args.rows.split(",")]
     print(f"{req.midi.name} at {', '.join(f'{t:g} s' for t in times)}; references at {args.ref_spp} spp")
     setups = []
-    for label, name, overrides in rows:
+    for label, name, overrides, *truth in rows:
         cfg, r = _renderer(song, req.midi, name, overrides, times)
-        ref = _reference(song, req.midi, name, overrides, times, args.ref_spp)
+        ref = _reference(song, req.midi, name, list(truth[0]) if truth else overrides, times, args.ref_spp)
+        label += " (vs 32 sub-frames)" if truth else ""
         r.render(0)                                            # compiles its kernels: not counted
         setups.append((label, cfg, r, ref, [np.inf] * len(times), [np.inf] * len(times), [None] * len(times)))
     for _ in range(args.rounds):
@@ -95,15 +106,19 @@ def main() -> int:
             for i in range(len(times)):
                 images[i], w, c = _timed(r, i)
                 wall[i], cpu[i] = min(wall[i], w), min(cpu[i], c)
-    print(f"{'setting':22s} {'size':>9s} {'spp':>4s} {'sub':>3s} {'denoise':>13s} {'s/frame':>8s} "
-          f"{'CPU s':>6s} {'relMSE':>8s} {'SSIM':>6s}")
+    print(f"{'setting':42s} {'size':>9s} {'spp':>4s} {'sub':>3s} {'denoise':>13s} {'s/frame':>8s} "
+          f"{'CPU s':>6s} {'relMSE':>8s} {'SSIM':>6s} {'moving':>8s}")
+    x0, y0, x1, y1 = (int(v) for v in args.crop.split(","))
     for label, cfg, r, ref, wall, cpu, images in setups:
         rr = cfg.render
         den = "off" if r.denoiser is None else f"{rr.denoise_quality}{'+aux' if r.aov is not None else ''}"
         err = np.mean([relative_mse(a, b) for a, b in zip(images, ref)])
         sim = np.mean([ssim(a, b) for a, b in zip(images, ref)])
-        print(f"{label:22s} {rr.width:4d}x{rr.height:<4d} {rr.spp:4d} {r.K:3d} {den:>13s} "
-              f"{np.mean(wall):8.3f} {np.mean(cpu):6.2f} {err:8.5f} {sim:6.4f}")
+        sx, sy = rr.width / 640, rr.height / 360                 # the crop, scaled to the row's size
+        box = (slice(int(y0 * sy), int(y1 * sy)), slice(int(x0 * sx), int(x1 * sx)))
+        moving = np.mean([relative_mse(a[box], b[box]) for a, b in zip(images, ref)])
+        print(f"{label:42s} {rr.width:4d}x{rr.height:<4d} {rr.spp:4d} {r.K:3d} {den:>13s} "
+              f"{np.mean(wall):8.3f} {np.mean(cpu):6.2f} {err:8.5f} {sim:6.4f} {moving:8.5f}")
     return 0
 
 

@@ -59,6 +59,9 @@ class RenderConfig(Strict):
                                         description="shutter, fraction of a frame; 0 = off")
     motion_samples: int = pydantic.Field(
         2, ge=1, le=64, description="sub-frames averaged when motion_blur > 0 (the frame's spp is split)")
+    motion_streaks: bool = pydantic.Field(
+        False, description="smear each sub-frame along its pixels' motion over its share of the shutter, "
+                           "so the sub-frames join into one streak (video.streaks)")
     detail: float = pydantic.Field(1.0, gt=0.1, le=4.0, description="mesh tessellation scale")
     seed: int = pydantic.Field(0, ge=0)
     seed_per_frame: bool = pydantic.Field(

@@ -159,5 +159,6 @@ class LoadedScene:
     def apply(self, motion: Motion, frame: int, track: CameraTrack, at: int, lights: dict | None) -> None:
         """Pose the meshes at ``motion`` frame ``frame``, the camera at ``track`` row ``at``, the cue
         lights."""
-        self.updater.apply(self.poser.pose(motion, frame), track.to_world[at], track.fov[at],
+        self.posed = self.poser.pose(motion, frame)          # (kept: the streaks start from it)
+        self.updater.apply(self.posed, track.to_world[at], track.fov[at],
                            track.focus_distance[at] if self.thin_lens else None, lights)

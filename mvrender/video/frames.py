@@ -80,6 +80,9 @@ class FrameRenderer:
         # the denoiser's albedo and normal guides: a primary-ray AOV pass, 1 spp a sub-frame
         self.aov = (mi.load_dict({"type": "aov", "aovs": "albedo:albedo,nn:sh_normal"})
                     if r.denoise_aux and self.denoiser is not None and not cfg.output.alpha else None)
+        # streaks: where each pixel's surface goes over its sub-frame's slice of the shutter
+        self.streaks = (Streaks(self) if r.motion_streaks and r.motion_blur > 0 and not cfg.output.alpha
+                        and not self.variant.startswith("scalar") else None)
 
     # -- sub-frames --------------------------------------------------------------------------------------
     def _block(self, b: int) -> tuple[Motion, CameraTrack]:
@@ -141,6 +144,8 @@ class FrameRenderer:
             self.scene.apply(motion, j, track, j, self.staging.lights_at(t))
             s = self._seed(frame, k) if seed is None else (seed + k) & 0x7FFFFFFF
             img = np.asarray(self.mi.render(self.scene.scene, seed=s, spp=self.spp_k[k]), dtype=np.float32)
+            if self.streaks is not None:
+                img = self.streaks.smear(img, frame, k, track, j, s)
             acc = img * self.spp_k[k] if acc is None else acc + img * self.spp_k[k]
             if self.aov is not None:
                 guide = np.asarray(self.mi.render(self.scene.scene, integrator=self.aov, seed=s, spp=1),
@@ -328,3 +333,54 @@ def check_still_args(output: Path, time_s: float) -> None:
                             field="-o")
     if not np.isfinite(time_s) or time_s < 0:
         raise MvrenderError(f"{time_s} is not a time >= 0 in seconds", field="--time")
+
+
+class Streaks:
+    """``render.motion_streaks`` for a FrameRenderer: per sub-frame, the primary-ray pass, the moving
+    meshes posed at the start and end of the sub-frame's slice of the shutter, and the smear
+    (video.streaks)."""
+
+    def __init__(self, fr: FrameRenderer):
+        from mvrender.scene.update import interpolate_motion as lerp
+        from mvrender.video import streaks
+
+        self.fr, self.lib = fr, streaks
+        self.pass_ = fr.mi.load_dict({"type": "aov", "aovs": streaks.AOVS})
+        r = fr.cfg.render
+        half = 0.5 * r.motion_blur / r.fps / fr.K                # half a slice, seconds
+        self.ends = np.stack([fr.sub_times - half, fr.sub_times + half], axis=1).ravel()
+        self._motion_at = fr.motion_at or (lambda times: lerp(fr.motion, times))
+        self._blocks: dict[int, object] = {}
+        import drjit as dr
+
+        scene = fr.scene.scene          # the pass writes each shape's registry id (the pointer's index)
+        ids = np.asarray(dr.reinterpret_array(fr.mi.UInt32, scene.shapes_dr())).astype(np.int64)
+        index = {s.id(): int(i) for s, i in zip(scene.shapes(), ids)}
+        parts = fr.scene.parts
+        self.faces = {name: (index[name], np.asarray(g.faces, dtype=np.int64))
+                      for name, g in [*parts.moving.items(), *parts.skinned.items()] if name in index}
+
+    def _ends(self, frame: int):
+        """The Motion at both ends of every sub-frame's slice of the frames of ``frame``'s block."""
+        b = frame // BLOCK
+        if b not in self._blocks:
+            K = self.fr.K
+            f0, f1 = b * BLOCK, min((b + 1) * BLOCK, len(self.fr.frame_times))
+            if len(self._blocks) >= 2:
+                self._blocks.pop(next(iter(self._blocks)))
+            self._blocks[b] = self._motion_at(self.ends[2 * f0 * K:2 * f1 * K])
+        return self._blocks[b]
+
+    def smear(self, img: np.ndarray, frame: int, k: int, track: CameraTrack, at: int,
+              seed: int) -> np.ndarray:
+        """Sub-frame ``k`` of ``frame`` (the scene posed at it, rendered as ``img``) smeared over its slice;
+        ``track`` row ``at`` its camera."""
+        fr, mi = self.fr, self.fr.mi
+        aov = np.asarray(mi.render(fr.scene.scene, integrator=self.pass_, seed=seed, spp=1), dtype=np.float32)
+        motion, j = self._ends(frame), 2 * ((frame % BLOCK) * fr.K + k)
+        now = fr.scene.posed                                     # as the sub-frame was rendered
+        start, end = fr.scene.poser.pose(motion, j), fr.scene.poser.pose(motion, j + 1)
+        meshes = {i: (f, now[n][0].astype(np.float64), start[n][0].astype(np.float64),
+                      end[n][0].astype(np.float64)) for n, (i, f) in self.faces.items()}
+        flow = self.lib.pixel_motion(aov, meshes, track.to_world[at], float(track.fov[at]))
+        return self.lib.streak(img, flow, aov[..., 3], seed=seed)

@@ -37,7 +37,9 @@ def test_presets_validate_and_differ_as_documented():
     assert (preview.render.width, preview.render.height, preview.render.spp) == (640, 360, 4)
     assert (final.render.width, final.render.height) == (1920, 1080) and final.render.spp >= 64
     assert draft.render.width * draft.render.height < preview.render.width * preview.render.height
-    assert draft.render.subframes == 1 and preview.render.subframes == 2 and final.render.subframes == 8
+    assert draft.render.subframes == 1 and preview.render.subframes == 1 and final.render.subframes == 8
+    assert preview.render.motion_blur > 0 and preview.render.motion_streaks      # blur as streaks
+    assert not final.render.motion_streaks
     assert not preview.cues.enabled and stage.cues.enabled and stage.camera.rig == "auto"
     assert stage.render.spp == preview.render.spp      # stage extends preview
 
