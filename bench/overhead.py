@@ -13,8 +13,8 @@ the breakdown of a whole frame in one process (its sub-frames' scene updates, mi
 tonemap) and the ratios against whole frames (what the job runner itself adds: start-up, hand-off, PNG
 writes, encode, mux), and the CPU-seconds ratio (all processes), which load on the machine disturbs less.
 
-    .venv/bin/python bench/overhead.py                 # scenarios 1-3 below (preview-sized, a few minutes)
-    .venv/bin/python bench/overhead.py --scenario 4 --rounds 1   # the final config (a long job), ~10 min
+    .venv/bin/python bench/overhead.py                 # scenarios 1-4 below (preview-sized, a few minutes)
+    .venv/bin/python bench/overhead.py --scenario 5 --rounds 1   # the final config (a long job), ~10 min
     .venv/bin/python bench/overhead.py --frames 12 --set render.spp=64 --name mine
 """
 
@@ -34,18 +34,21 @@ DEMO_WAV = REPO / "demo" / "demo.wav"
 
 SCENARIOS = [
     # name, n (the runs render n and 2n frames), config, overrides, workers (None: what a long job gets)
-    ("preview (640x360, 4 spp, 2 sub-frames, OIDN fast)", 24, "preview", [], None),
+    ("preview (640x360, 4 spp, 1 sub-frame + streaks, OIDN fast)", 24, "preview", [], None),
+    ("the old preview (2 sub-frames, no streaks)", 24, "preview",
+     ["render.motion_samples=2", "render.motion_streaks=false"], None),
     ("preview, no denoise", 24, "preview", ["render.denoise=off"], None),
     ("640x360, 32 spp, OIDN fast", 6, "preview", ["render.spp=32"], None),
     # the long job: ~100 s a frame here, so 1 and 2 frames, one worker with both cores (two workers
     # would leave one idle on a 1-frame run); about 10 minutes a round
     ("final (1920x1080, 128 spp, 8 sub-frames, OIDN high)", 1, "final", [], 1),
 ]
-DEFAULT_SCENARIOS = (1, 2, 3)
+DEFAULT_SCENARIOS = (1, 2, 3, 4)
 
 
 class _TimedMi:
-    """Stands in for the mitsuba module inside a FrameRenderer: times every mi.render call."""
+    """Stands in for the mitsuba module inside a FrameRenderer: times every path-tracing mi.render call
+    (the AOV passes of the denoiser's guides and of the streaks are overhead, not counted)."""
 
     def __init__(self, mi):
         self._mi = mi
@@ -58,7 +61,8 @@ class _TimedMi:
         img = self._mi.render(*a, **k)
         dr.eval(img)
         dr.sync_thread()
-        self.times.append((time.perf_counter() - t0, time.process_time() - c0))
+        if k.get("integrator") is None:
+            self.times.append((time.perf_counter() - t0, time.process_time() - c0))
         return img
 
     def __getattr__(self, name):
@@ -175,11 +179,11 @@ def main() -> int:
     ap.add_argument("--start", type=int, default=48, help="first song frame (default 48)")
     ap.add_argument("--config", default="preview", help="for --set runs (default preview)")
     ap.add_argument("--set", dest="overrides", action="append", default=None, metavar="KEY=VALUE",
-                    help="one scenario with these overrides instead of the built-in three")
+                    help="one scenario with these overrides instead of the built-in four")
     ap.add_argument("--name", default="custom")
     ap.add_argument("--rounds", type=int, default=2, help="repeats; the best of each is used (default 2)")
     ap.add_argument("--scenario", type=int, action="append", default=None, metavar="K",
-                    help="run built-in scenario K (1-based; repeatable; default 1 2 3; 4 is the final "
+                    help="run built-in scenario K (1-based; repeatable; default 1 2 3 4; 5 is the final "
                     "config, ~10 minutes a round)")
     args = ap.parse_args()
     import os
