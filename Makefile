@@ -10,7 +10,7 @@ VALIDATOR_STAMP := $(VENV)/.gltf-validator
 CHROMIUM_STAMP := $(VENV)/.chromium
 FLUID_STAMP := $(VENV)/.fluidsynth
 
-.PHONY: setup demo test test-fast lint golden clean
+.PHONY: setup demo test test-fast lint golden pictures clean
 
 setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP) $(CHROMIUM_STAMP) $(FLUID_STAMP)
 
@@ -61,6 +61,13 @@ test-fast: setup
 
 golden: setup
 	$(VENV)/bin/pytest -q tests/golden --regen-golden
+
+# the README's pictures, rendered here (not kept in the repository): docs/gallery/, the contact sheet and
+# the motion-blur before/after (about 5 minutes on 2 cores)
+pictures: setup
+	$(PY) tools/gallery.py
+	$(PY) tools/contact_sheet.py
+	$(PY) tools/motion_blur.py
 
 clean:
 	rm -rf out .pytest_cache
