@@ -20,6 +20,7 @@ before (measured side by side); light cues add ~0.02 CPU-s (a few emitter writes
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -73,7 +74,8 @@ class FrameRenderer:
         self.sub_times = (self.frame_times[:, None] + subframe_offsets(cfg)[None]).ravel()
         self.staging = Staging(plan)
         self.cues = self.staging.cues
-        self._blocks: dict[int, tuple[Motion, CameraTrack]] = {}
+        # the poses and cameras of the two blocks last asked for
+        self._block = functools.lru_cache(maxsize=2)(self._make_block)
         first, track = self._block(0)
         self.scene = LoadedScene(plan, self.staging, first, track)
         self.denoiser = make_denoiser(r.denoise, self.variant, r.denoise_quality)
@@ -85,12 +87,14 @@ class FrameRenderer:
                         and not self.variant.startswith("scalar") else None)
 
     # -- sub-frames --------------------------------------------------------------------------------------
-    def _block(self, b: int) -> tuple[Motion, CameraTrack]:
-        """Poses and camera at the sub-frame times of frames [b·BLOCK, (b+1)·BLOCK)."""
-        if b in self._blocks:
-            return self._blocks[b]
+    def block_frames(self, b: int) -> tuple[int, int]:
+        """The frames [f0, f1) of block ``b``."""
+        return b * BLOCK, min((b + 1) * BLOCK, len(self.frame_times))
+
+    def _make_block(self, b: int) -> tuple[Motion, CameraTrack]:
+        """Poses and camera at the sub-frame times of the frames of block ``b`` (``_block``: cached)."""
         K = self.K
-        f0, f1 = b * BLOCK, min((b + 1) * BLOCK, len(self.frame_times))
+        f0, f1 = self.block_frames(b)
         times = self.sub_times[f0 * K:f1 * K]
         if K == 1:
             motion = self.motion.frames(f0, f1)
@@ -99,9 +103,6 @@ class FrameRenderer:
         else:
             motion = interpolate_motion(self.motion, times)
         track = self.staging.camera(times, np.repeat(self.frame_times[f0:f1], K), motion)
-        if len(self._blocks) >= 2:
-            self._blocks.pop(next(iter(self._blocks)))
-        self._blocks[b] = (motion, track)
         return motion, track
 
     def subframe_motion(self, frame: int) -> Motion:
@@ -341,6 +342,8 @@ class Streaks:
     (video.streaks)."""
 
     def __init__(self, fr: FrameRenderer):
+        import drjit as dr
+
         from mvrender.scene.update import interpolate_motion as lerp
         from mvrender.video import streaks
 
@@ -350,9 +353,7 @@ class Streaks:
         half = 0.5 * r.motion_blur / r.fps / fr.K                # half a slice, seconds
         self.ends = np.stack([fr.sub_times - half, fr.sub_times + half], axis=1).ravel()
         self._motion_at = fr.motion_at or (lambda times: lerp(fr.motion, times))
-        self._blocks: dict[int, object] = {}
-        import drjit as dr
-
+        self._ends = functools.lru_cache(maxsize=2)(self._make_ends)   # as FrameRenderer._block
         scene = fr.scene.scene          # the pass writes each shape's registry id (the pointer's index)
         ids = np.asarray(dr.reinterpret_array(fr.mi.UInt32, scene.shapes_dr())).astype(np.int64)
         index = {s.id(): int(i) for s, i in zip(scene.shapes(), ids)}
@@ -360,16 +361,11 @@ class Streaks:
         self.faces = {name: (index[name], np.asarray(g.faces, dtype=np.int64))
                       for name, g in [*parts.moving.items(), *parts.skinned.items()] if name in index}
 
-    def _ends(self, frame: int):
-        """The Motion at both ends of every sub-frame's slice of the frames of ``frame``'s block."""
-        b = frame // BLOCK
-        if b not in self._blocks:
-            K = self.fr.K
-            f0, f1 = b * BLOCK, min((b + 1) * BLOCK, len(self.fr.frame_times))
-            if len(self._blocks) >= 2:
-                self._blocks.pop(next(iter(self._blocks)))
-            self._blocks[b] = self._motion_at(self.ends[2 * f0 * K:2 * f1 * K])
-        return self._blocks[b]
+    def _make_ends(self, b: int):
+        """The Motion at both ends of every sub-frame's slice of the frames of block ``b`` (``_ends``)."""
+        K = self.fr.K
+        f0, f1 = self.fr.block_frames(b)
+        return self._motion_at(self.ends[2 * f0 * K:2 * f1 * K])
 
     def smear(self, img: np.ndarray, frame: int, k: int, track: CameraTrack, at: int,
               seed: int) -> np.ndarray:
@@ -377,7 +373,7 @@ class Streaks:
         ``track`` row ``at`` its camera."""
         fr, mi = self.fr, self.fr.mi
         aov = np.asarray(mi.render(fr.scene.scene, integrator=self.pass_, seed=seed, spp=1), dtype=np.float32)
-        motion, j = self._ends(frame), 2 * ((frame % BLOCK) * fr.K + k)
+        motion, j = self._ends(frame // BLOCK), 2 * ((frame % BLOCK) * fr.K + k)
         now = fr.scene.posed                                     # as the sub-frame was rendered
         start, end = fr.scene.poser.pose(motion, j), fr.scene.poser.pose(motion, j + 1)
         meshes = {i: (f, now[n][0].astype(np.float64), start[n][0].astype(np.float64),

@@ -24,22 +24,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from mvrender.scene.framing import project
+
 MAX_RADIUS_PX = 32          # the longest half-streak (pixels); longer motion is clamped to it
 SAMPLES = 15                # gathered pixels per pixel
 SOFT_Z = 0.02               # metres: depths closer than this count as the same surface
 AOVS = "pp:position,dd:depth,si:shape_index,pi:prim_index"   # the pass's six channels
 
 
-def project(points: np.ndarray, to_world: np.ndarray, fov_x: float, width: int, height: int) -> np.ndarray:
-    """(N, 2) pixel coordinates (x right, y down; a pixel's centre at +0.5) of world points through a
-    Mitsuba perspective camera (``to_world`` (4, 4): columns left, up, view direction, origin;
-    ``fov_x`` degrees across the width)."""
-    c = (points - to_world[:3, 3]) @ to_world[:3, :3]            # camera frame (orthonormal to_world)
-    z = np.maximum(c[:, 2], 1e-6)
-    tx = np.tan(np.radians(fov_x) / 2)
-    x = width * 0.5 * (1.0 - c[:, 0] / (z * tx))
-    y = height * 0.5 * (1.0 - c[:, 1] / (z * tx) * width / height)
-    return np.stack([x, y], axis=1)
+def _pixels(points: np.ndarray, to_world: np.ndarray, fov_x: float, width: int, height: int) -> np.ndarray:
+    """(N, 2) pixel coordinates (x right, y down; a pixel's centre at +0.5) of world points through the
+    camera (``scene.framing.project``, scaled to the picture)."""
+    xy, _ = project(points, to_world, fov_x, width / height)
+    return xy * (width, height)
 
 
 def barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -72,7 +69,7 @@ def pixel_motion(aov: np.ndarray, meshes: dict[int, tuple[np.ndarray, np.ndarray
         tri = faces[prim[sel]]
         w = barycentric(flat[sel, :3].astype(np.float64), now[tri[:, 0]], now[tri[:, 1]], now[tri[:, 2]])
         ends = [np.einsum("nk,nkc->nc", w, v[tri]) for v in (start, end)]
-        a, b = (project(e, to_world, fov_x, W, H) for e in ends)
+        a, b = (_pixels(e, to_world, fov_x, W, H) for e in ends)
         out[sel] = b - a
     return out.reshape(H, W, 2)
 

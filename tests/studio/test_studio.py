@@ -334,6 +334,13 @@ def test_lights_edited_in_the_page_save_as_a_stage_that_the_saved_config_names(p
     assert stage.lights[0].radiance == 3.5 and stage.name == "lit-stage"
 
 
+def _apply_lights(page) -> None:
+    """Click the lights' Apply and wait until the page has applied them."""
+    page.js("() => { document.getElementById('message').textContent = ''; }")
+    page.page.click("#apply-lights")
+    page.wait_text("#message", "applied")
+
+
 def test_a_light_applied_in_the_page_lights_the_live_view(page):
     """The live view draws the stage's lights as edited (in the software quality, summed at the vertices):
     the key panel four times as bright lights the kit and the drummer brighter."""
@@ -345,9 +352,7 @@ def test_a_light_applied_in_the_page_lights_the_live_view(page):
     for value, name in ((str(4 * float(old)), "brighter"), (old, "as before")):
         radiance.fill(value)
         radiance.dispatch_event("change")
-        page.js("() => { document.getElementById('message').textContent = ''; }")
-        page.page.click("#apply-lights")
-        page.wait_text("#message", "applied")
+        _apply_lights(page)
         page.settle(3)
         if name == "brighter":
             after = _png(page.page.locator("#live").screenshot())
@@ -365,9 +370,7 @@ def test_music_driven_cue_lights_show_in_the_live_view(page, server):
     for on in (False, True, False):       # (the first Apply also applies the edits of the tests above)
         page.page.set_checked("#cues-enabled", not on)              # (a change event either way)
         page.page.set_checked("#cues-enabled", on)
-        page.js("() => { document.getElementById('message').textContent = ''; }")
-        page.page.click("#apply-lights")
-        page.wait_text("#message", "applied")
+        _apply_lights(page)
         page.settle(4)
         shots.append(_png(page.page.locator("#live").screenshot()))
         if on:

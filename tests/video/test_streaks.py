@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mvrender.video.streaks import barycentric, pixel_motion, project, streak
+from mvrender.scene.framing import project
+from mvrender.video.streaks import barycentric, pixel_motion, streak
 
 
 def _camera(origin=(0.0, 1.0, -3.0), target=(0.0, 1.0, 0.0)) -> np.ndarray:
@@ -20,9 +21,13 @@ def _camera(origin=(0.0, 1.0, -3.0), target=(0.0, 1.0, 0.0)) -> np.ndarray:
     return M
 
 
+def _pixels(points, M, fov, W, H):
+    return project(points, M, fov, W / H)[0] * (W, H)
+
+
 def test_the_projection_puts_the_target_in_the_middle_and_left_on_the_left():
     M = _camera()
-    (cx, cy), (lx, _), (_, uy) = project(np.array([[0.0, 1.0, 0.0], [0.3, 1.0, 0.0], [0.0, 1.3, 0.0]]),
+    (cx, cy), (lx, _), (_, uy) = _pixels(np.array([[0.0, 1.0, 0.0], [0.3, 1.0, 0.0], [0.0, 1.3, 0.0]]),
                                          M, 40.0, 640, 360)
     assert (cx, cy) == pytest.approx((320.0, 180.0))
     assert lx < 320.0 and uy < 180.0             # the camera's left (+X, its first column) is on the left
@@ -48,7 +53,7 @@ def test_a_moving_triangle_moves_its_pixels_and_nothing_else():
     aov[18, 32, 3:] = (3.0, 7, 0)                                       # shape 7, triangle 0
     aov[5, 5, :3], aov[5, 5, 3:] = (0.0, 1.0, 1.0), (4.0, 3, 0)         # another shape: static
     flow = pixel_motion(aov, {7: (np.array([[0, 1, 2]]), now, start, end)}, M, 40.0)
-    expected = project(end[:1], M, 40.0, W, H) - project(start[:1], M, 40.0, W, H)
+    expected = _pixels(end[:1], M, 40.0, W, H) - _pixels(start[:1], M, 40.0, W, H)
     assert flow[18, 32] == pytest.approx(expected[0], rel=1e-5)
     assert flow[18, 32, 0] < -1.0                 # ... which is the picture's left, seen from -Z
     assert np.count_nonzero(flow) == 1            # (one component: the motion is level)
@@ -103,7 +108,7 @@ def test_a_real_frame_streaks_only_where_the_drummer_moves():
     aov = np.asarray(r.mi.render(r.scene.scene, integrator=st.pass_, seed=0, spp=1), dtype=np.float32)
     hit = aov[..., 3] > 0
     yy, xx = np.nonzero(hit)
-    px = project(aov[hit][:, :3].astype(np.float64), track.to_world[0], float(track.fov[0]), 160, 90)
+    px = _pixels(aov[hit][:, :3].astype(np.float64), track.to_world[0], float(track.fov[0]), 160, 90)
     assert np.abs(px - np.stack([xx + 0.5, yy + 0.5], axis=1)).max() < 0.75     # within its own pixel
     ends = st._ends(0)
     now, a, b = r.scene.poser.pose(sub, 0), r.scene.poser.pose(ends, 0), r.scene.poser.pose(ends, 1)

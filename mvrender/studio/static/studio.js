@@ -244,19 +244,15 @@ function vertexLights(panels, spots) {
   return all.findIndex((l) => l.cue !== undefined);
 }
 
-// the cue spots as they are drawn: fast, their first slot in the vertex lights; full, their SpotLights
-const cueLights = { slot: -1, spots: [] };
+// the colour each cue spot is drawn with, in info.cues' order: fast, its slot of the vertex lights;
+// full, its SpotLight's (null: a cue past MAX_LIGHTS, not drawn)
+let cueColours = [];
 
 function setCues(t) {
   // every cue spot at its intensity at t (false while the chunk is loading)
   const c = cuesAt(t);
   if (!c) return false;
-  info.cues.forEach((_, k) => {
-    const colour = fast() ? lit.lightColour.value[cueLights.slot + k] : cueLights.spots[k]?.color;
-    if (colour && (fast() ? cueLights.slot + k < lit.nLights.value : true)) {
-      colour.setRGB(c[3 * k], c[3 * k + 1], c[3 * k + 2]);
-    }
-  });
+  cueColours.forEach((colour, k) => colour?.setRGB(c[3 * k], c[3 * k + 1], c[3 * k + 2]));
   return true;
 }
 
@@ -287,7 +283,7 @@ function stageLights() {
     if (fast()) spots.push({ ...sp, colour, cone: sp.cone * Math.PI / 180, penumbra: 0.3 });
     else add(new THREE.SpotLight(colour, 1, 0, sp.cone * Math.PI / 180, 0.3, 2), sp.position, sp.target);
   }
-  cueLights.spots = [];
+  cueColours = [];
   cuedAt = null;
   for (const [k, cue] of info.cues.entries()) {          // dark until setCues writes them
     const cone = cue.cone * Math.PI / 180;
@@ -295,10 +291,14 @@ function stageLights() {
     else {
       const light = new THREE.SpotLight(new THREE.Color(0, 0, 0), 1, 0, cone, 0.25, 2);
       add(light, cue.position, cue.target);
-      cueLights.spots.push(light);
+      cueColours.push(light.color);
     }
   }
-  if (fast()) cueLights.slot = vertexLights(panels, spots);
+  if (fast()) {
+    const slot = vertexLights(panels, spots);
+    cueColours = info.cues.map((_, k) => (slot >= 0 && slot + k < lit.nLights.value
+      ? lit.lightColour.value[slot + k] : null));
+  }
   scene.environmentIntensity = 0.25 + 4 * (s.environment || 0);
   studio.version++;
 }
