@@ -537,6 +537,7 @@ async function apply() {
     const r = await api("/api/apply", { config: configEdits, stage: stageEdits });
     info = { ...info, ...(await r.json()) };
     cameras.clear(); cueChunks.clear();
+    drawnTimeline = "";                                   // the director's shots may have changed
     const chosen = configEdits["camera.rig"];
     if (chosen && info.rigs.includes(chosen)) rig = chosen;
     fillRigs();
