@@ -51,7 +51,7 @@ demo: setup
 	$(PY) -m mvrender demo
 
 lint: setup
-	$(VENV)/bin/ruff check mvrender tests bench
+	$(VENV)/bin/ruff check mvrender tests bench tools
 
 test: setup lint
 	$(VENV)/bin/pytest -q

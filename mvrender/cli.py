@@ -372,7 +372,7 @@ def cmd_export(args) -> int:
 
 
 def _part_summary(part) -> str:
-    from mvrender.transcribe.pieces import GM_NAMES
+    from mvrender.transcribe.network import GM_NAMES
 
     counts = ", ".join(f"{GM_NAMES.get(n, n)} {c}" for n, c in part.counts().items())
     return f"{len(part.notes)} hits ({counts}), {part.bpm:.1f} bpm, {len(part.beats)} beats"

@@ -78,15 +78,13 @@ def test_only_the_cli_imports_the_studio():
     assert not offenders, f"the studio is a front end: {offenders}"
 
 
-ALLOWED_FROM_VIDEO_FOR_TRANSCRIPTION = {"mvrender.video.ffmpeg", "mvrender.video.synth",
-                                        "mvrender.video.onsets"}
+ALLOWED_FROM_VIDEO_FOR_TRANSCRIPTION = {"mvrender.video.ffmpeg", "mvrender.video.onsets"}
 
 
 @pytest.mark.parametrize("path", _modules("transcribe"), ids=lambda p: p.name)
-def test_transcription_sits_beside_video_and_takes_only_decoding_and_the_synth_voices(path):
-    """transcribe/ turns audio into a MIDI file: from video/ it takes the audio decoding, the onset detector
-    and the drum synthesiser (its starting templates); nothing from animation/, scene/, the pipeline or
-    the CLI."""
+def test_transcription_sits_beside_video_and_takes_only_decoding_and_the_onsets(path):
+    """transcribe/ turns audio into a MIDI file: from video/ it takes the audio decoding and the onset
+    detector; nothing from animation/, scene/, the pipeline or the CLI."""
     for module, _ in _imports(path):
         if module.startswith("mvrender.video"):
             assert module in ALLOWED_FROM_VIDEO_FOR_TRANSCRIPTION, f"{path.name} imports {module}"

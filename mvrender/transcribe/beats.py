@@ -16,16 +16,14 @@ TIGHTNESS = 100.0                          # how strongly beats keep the tempo (
 BEATS_PER_BAR = 4
 
 
-def envelope(h: np.ndarray, louds: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """(T,) onset envelope from NMF activations h (K, T): each piece's positive flux in units of its loud
-    level ``louds`` (K,), weighted by ``weights`` (K,) (kick and snare carry the beat; hi-hats and cymbals
-    play between the beats as often as on them), its local mean (±0.5 s at 10 ms frames) removed, scaled
-    to unit standard deviation."""
-    rel = h / np.asarray(louds, dtype=np.float64)[:, None]
-    flux = np.asarray(weights, dtype=np.float64) @ np.maximum(np.diff(rel, axis=1, prepend=rel[:, :1]), 0.0)
+def envelope(act: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(T,) onset envelope from the classes' onset activations ``act`` (C, T): their sum weighted by
+    ``weights`` (C,) (kick and snare carry the beat; hi-hats and cymbals play between the beats as often
+    as on them), its local mean (±0.5 s at 10 ms frames) removed, scaled to unit standard deviation."""
+    env = np.asarray(weights, dtype=np.float64) @ np.asarray(act, dtype=np.float64)
     k = np.ones(101) / 101
-    flux = np.maximum(flux - np.convolve(flux, k, mode="same"), 0.0)
-    return flux / max(float(flux.std()), 1e-12)
+    env = np.maximum(env - np.convolve(env, k, mode="same"), 0.0)
+    return env / max(float(env.std()), 1e-12)
 
 
 def tempo_period(env: np.ndarray, frame_s: float) -> float:

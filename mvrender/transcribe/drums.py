@@ -3,9 +3,9 @@
     part = transcribe(samples, sample_rate)      # a DrumPart: hits (seconds, GM notes, velocities), beats
     part = transcribe_file(Path("song.wav"), Path("drums.mid"))   # decoded, transcribed, written
 
-1. the band spectrogram of the percussive part (spectrum.py), 2. NMF with drum templates adapted to the
-song (nmf.py, pieces.py), 3. hits from the activations with their notes and velocities (hits.py),
-4. the beats and the bar (beats.py), 5. the MIDI file (smf.py).
+1. the band spectrogram, whole and its percussive part (spectrum.py), 2. the onset network's activation of
+each drum class at every frame (network.py), 3. hits from the activations with their notes and velocities
+(hits.py), 4. the beats and the bar (beats.py), 5. the MIDI file (smf.py).
 """
 
 from __future__ import annotations
@@ -22,14 +22,14 @@ from mvrender.errors import AudioError
 from mvrender.transcribe import beats as beat_tracking
 from mvrender.transcribe import hits as hit_picking
 from mvrender.transcribe import smf
-from mvrender.transcribe.nmf import N_ITER, factorise
-from mvrender.transcribe.pieces import PIECES, templates
+from mvrender.transcribe.network import CLASSES, Network, features
 from mvrender.transcribe.spectrum import HOP, SAMPLE_RATE, BandSpectrogram
 from mvrender.video.onsets import detect_onsets
 
-METHOD = "nmf-1"          # named in every transcription's MIDI file: a new method makes old caches stale
+METHOD = "net-1"          # named in every transcription's MIDI file: a new method makes old caches stale
 SILENCE_DBFS = -60.0      # audio whose peak is below this has nothing to transcribe
-FAMILIES = (("hihat", "hihat_open"),)    # pieces one stroke cannot sound together
+# how much each class's onsets count when the beats are tracked (kick and snare carry the beat)
+BEAT_WEIGHTS = np.array([1.0 if name in ("kick", "snare") else 0.2 for name, _ in CLASSES])
 SNAP_BEFORE_S, SNAP_AFTER_S = 0.03, 0.015  # a hit moves onto a sound's start this far before/after it
 
 
@@ -55,26 +55,22 @@ class DrumPart:
 
 def transcribe(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress: tqdm | None = None) -> DrumPart:
     """The drum part of ``samples`` (N,) float mono at ``sample_rate`` Hz (44.1 kHz expected).
-    ``progress`` is advanced by the frames of the spectrogram and then by the NMF iterations."""
+    ``progress`` is advanced by the frames of the spectrogram, then by the frames the network has read."""
     x = np.nan_to_num(np.asarray(samples, dtype=np.float32))
     step = progress.update if progress is not None else None
     bands = BandSpectrogram.of(x, sample_rate, progress=step)
     frame_s = bands.hop / bands.sample_rate
-    _, h = factorise(bands.v, templates(int(sample_rate)), progress=step)
-    hits = hit_picking.pick_hits(h, float(np.percentile(bands.v.sum(axis=0), 99.5)))
-    louds = hit_picking.loud_levels(h)
-    for family in FAMILIES:
-        hits = hit_picking.merge_family(hits, {i for i, p in enumerate(PIECES) if p.name in family}, louds)
-    notes = hit_picking.notes(hits, bands.raw, frame_s)
-    vel = hit_picking.velocities(hits)
+    net = Network.load()
+    act = net.activations(features(bands.v, bands.raw), progress=step)
+    hits = hit_picking.pick_hits(act, net.thresholds)
+    notes = hit_picking.notes(hits, bands.raw)
+    vel = hit_picking.velocities(hits, bands.raw)
     times = snap(np.maximum(hits[:, 0], 0.0) * frame_s, detect_onsets(x, int(sample_rate)))
     order = np.argsort(times, kind="stable")          # snapping may swap two hits a few ms apart
     times, notes, vel = times[order], notes[order], vel[order]
-    weights = np.array([p.beat_weight for p in PIECES])
-    beats = beat_tracking.track_beats(beat_tracking.envelope(h, louds, weights), frame_s)
+    beats = beat_tracking.track_beats(beat_tracking.envelope(act.T, BEAT_WEIGHTS), frame_s)
     beats = beats[beats > 0.0]
-    kicks = times[notes == PIECES[0].note]
-    phase = beat_tracking.bar_phase(beats, kicks)
+    phase = beat_tracking.bar_phase(beats, times[notes == CLASSES[0][1][0]])
     return DrumPart(times_s=times, notes=notes, velocities=vel, beats=beats, phase=phase,
                     duration_s=x.size / float(sample_rate))
 
@@ -122,7 +118,7 @@ def transcribe_file(audio: Path, output: Path, quiet: bool = False) -> DrumPart:
         db = 20 * np.log10(max(peak, 1e-12))
         raise AudioError(f"is silent (peak {db:.0f} dBFS): no drums to transcribe", path=audio)
     n_frames = 1 + x.size // HOP
-    with tqdm(total=n_frames + N_ITER, desc=f"transcribing {Path(audio).name}", unit="step",
+    with tqdm(total=2 * n_frames, desc=f"transcribing {Path(audio).name}", unit="step",
               disable=quiet, leave=False) as bar:
         part = transcribe(x, SAMPLE_RATE, progress=bar)
     if part.times_s.size == 0:
@@ -130,5 +126,6 @@ def transcribe_file(audio: Path, output: Path, quiet: bool = False) -> DrumPart:
     smf.write_drums(output, part.times_s, part.notes, part.velocities, part.beats, part.phase,
                     part.duration_s, source_text(audio))
     return part
+
 
 

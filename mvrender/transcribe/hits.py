@@ -1,8 +1,8 @@
-"""Hits from the NMF activations: peaks of each component's activation that rise out of what came
-before, their loudness as a MIDI velocity, and the hi-hat's open / closed / pedal from its sound.
+"""Hits from the onset network's activations: the peaks of each class's activation above its pick level,
+one hi-hat stroke per moment, the toms told apart by pitch, and each hit's loudness as a MIDI velocity.
 
-    hits = pick_hits(h, song_level)  # (frame, piece index, activation peak) rows, sorted by frame
-    notes(hits, raw, frame_s), velocities(hits)
+    hits = pick_hits(act, thresholds)      # (N, 3) rows (frame, class index, activation), sorted by frame
+    notes(hits, raw), velocities(hits, raw)
 """
 
 from __future__ import annotations
@@ -10,139 +10,89 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from mvrender.transcribe.pieces import CRASH, CRASH_RING_S, CRASH_SUSTAIN, HIHAT_PEDAL, PIECES
+from mvrender.transcribe.network import CLASSES
 
-PEAK_FRAMES = 3           # a peak is the largest activation within ±30 ms
-RISE = 1.6                # ... and at least RISE x the mean of the 100 ms before it
-PAST_FRAMES = 10
+PEAK_FRAMES, MIN_GAP = 2, 3   # a hit: the activation's maximum within ±20 ms; one per class in 30 ms
+HIHAT_FAMILY = tuple(i for i, (name, _) in enumerate(CLASSES) if name.startswith("hihat"))
+TOM = next(i for i, (name, _) in enumerate(CLASSES) if name == "tom")
+TOM_NOTES = (43, 47, 50)      # floor, mid, high: the toms of a transcription, low to high
 LOUD_PERCENTILE = 95
-OPEN_RING_S, OPEN_SUSTAIN = 0.15, 1 / 3
-MIN_GAP = 4               # one hit per piece in 40 ms (frames)
+FLUX_FRAMES = (-2, 3)         # a hit's loudness: the rise of its bands from 20 ms before to 30 ms after
 
 
-def _rise(a: np.ndarray) -> np.ndarray:
-    """(T,) how far activation ``a`` stands above its mean over the PAST_FRAMES frames that end
-    PEAK_FRAMES before each frame (before the hit's own rise)."""
-    c = np.concatenate([[0.0], np.cumsum(a, dtype=np.float64)])
-    end = np.clip(np.arange(a.size) - PEAK_FRAMES, 0, a.size)
-    start = np.clip(end - PAST_FRAMES, 0, a.size)
-    return a - (c[end] - c[start]) / np.maximum(end - start, 1)
-
-
-def _peaks(a: np.ndarray, rise: np.ndarray, level: float) -> np.ndarray:
-    """Frames where activation ``a`` (T,) peaks: a local maximum over ±PEAK_FRAMES, above ``level`` and
-    RISE x its own past mean; one per MIN_GAP_S."""
+def peak_frames(a: np.ndarray, level: float) -> np.ndarray:
+    """Frames where activation ``a`` (T,) is a local maximum over ±PEAK_FRAMES at or above ``level``, at
+    most one in MIN_GAP frames (the larger wins; the earlier on a tie)."""
     is_max = a >= ndimage.maximum_filter1d(a, size=2 * PEAK_FRAMES + 1, mode="constant")
-    past = a - rise
-    idx = np.flatnonzero(is_max & (a > level) & (a > RISE * past) & (a > 0))
-    keep, last = [], -10**9
-    for k in idx:
-        if k - last >= MIN_GAP:
-            keep.append(k)
-            last = k
+    keep: list[int] = []
+    for k in np.flatnonzero(is_max & (a >= level)):
+        if keep and k - keep[-1] < MIN_GAP:
+            if a[k] > a[keep[-1]]:
+                keep[-1] = int(k)
+            continue
+        keep.append(int(k))
     return np.asarray(keep, dtype=int)
 
 
-def _onset_frame(a: np.ndarray, peak: int) -> float:
-    """The frame (fractional) where the rise into ``peak`` is steepest: the hit's start, about
-    half a window before the peak of the activation."""
-    lo = max(1, peak - PEAK_FRAMES - 1)
-    if peak < lo:        # a hit in the very first frame
-        return float(peak)
-    d = np.diff(a[lo - 1: peak + 1])
-    return float(lo + int(np.argmax(d))) - 0.5
+def _refined(a: np.ndarray, f: int) -> float:
+    """The peak's frame to a fraction, by a parabola through it and its neighbours."""
+    if 0 < f < a.size - 1:
+        before, at, after = (float(v) for v in a[f - 1: f + 2])
+        den = before - 2 * at + after
+        if den < 0:
+            return f + float(np.clip(0.5 * (before - after) / den, -0.5, 0.5))
+    return float(f)
 
 
-def loud_levels(h: np.ndarray) -> np.ndarray:
-    """(K,) each component's loud level: the LOUD_PERCENTILE of its activation's peaks (local maxima
-    over ±PEAK_FRAMES above 1% of its maximum), at least 1e-12. Peaks, not frames: a busy stretch (a
-    roll, a fill) does not raise the level the song's other hits are measured against."""
-    out = []
-    for a in h:
-        top = float(a.max()) if a.size else 0.0
-        pk = a[(a >= ndimage.maximum_filter1d(a, size=2 * PEAK_FRAMES + 1)) & (a > 0.01 * top)]
-        out.append(max(float(np.percentile(pk, LOUD_PERCENTILE)) if pk.size else 0.0, 1e-12))
-    return np.array(out)
-
-
-def pick_hits(h: np.ndarray, song_level: float) -> np.ndarray:
-    """(N, 3) float64 rows (frame, piece index, activation peak), sorted by frame (fractional: the hit's
-    start), from activations h (K, T); ``song_level`` the song's loud frame magnitude (all bands)."""
-    rises = np.stack([_rise(a) for a in h]) if len(h) else np.zeros_like(h)
-    louds = loud_levels(h)
-    rel = rises / louds[:, None]          # each piece's rise in units of its own loud hits
-    best = {}
-    for g in {p.group for p in PIECES}:
-        members = [k for k, p in enumerate(PIECES) if p.group == g]
-        best[g] = ndimage.maximum_filter1d(rel[members].max(axis=0), size=2 * PEAK_FRAMES + 1)
-    rows = []
-    for k, piece in enumerate(PIECES):
-        a = h[k]
-        if a.size < 3 or not np.any(a > 0):
-            continue
-        level = max(piece.threshold * louds[k], piece.floor * song_level)
-        for f in _peaks(a, rises[k], level):
-            if rel[k, f] >= piece.share * best[piece.group][f]:
-                rows.append((_onset_frame(a, f), k, float(a[f])))
+def pick_hits(act: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+    """(N, 3) float64 rows (frame, class index, activation) sorted by frame, from activations ``act``
+    (T, C); two hi-hat classes within MIN_GAP frames are one stroke (the likelier kept)."""
+    rows = [(_refined(act[:, c], f), c, float(act[f, c]))
+            for c in range(act.shape[1]) for f in peak_frames(act[:, c], float(thresholds[c]))]
     out = np.asarray(rows, dtype=np.float64).reshape(-1, 3)
-    return out[np.argsort(out[:, 0], kind="stable")]
-
-
-def merge_family(hits: np.ndarray, members: set[int], louds: np.ndarray) -> np.ndarray:
-    """``hits`` without the weaker of two hits of one family (piece indices ``members``, e.g. closed and
-    open hi-hat) less than MIN_GAP frames apart: one stick hits one hi-hat once. Strength is the peak in
-    units of the piece's loud level ``louds`` (K,)."""
-    fam = np.flatnonzero(np.isin(hits[:, 1].astype(int), list(members)))
+    out = out[np.argsort(out[:, 0], kind="stable")]
+    fam = np.flatnonzero(np.isin(out[:, 1].astype(int), HIHAT_FAMILY))
     drop = set()
     for i, j in zip(fam[:-1], fam[1:]):
-        if hits[j, 0] - hits[i, 0] < MIN_GAP and i not in drop:
-            si, sj = (hits[x, 2] / louds[int(hits[x, 1])] for x in (i, j))
-            drop.add(j if si >= sj else i)
-    return np.delete(hits, sorted(drop), axis=0)
+        if out[j, 0] - out[i, 0] < MIN_GAP and i not in drop:
+            drop.add(j if out[i, 2] >= out[j, 2] else i)
+    return np.delete(out, sorted(drop), axis=0)
 
 
-def velocities(hits: np.ndarray) -> np.ndarray:
-    """(N,) int MIDI velocities 1..127 of ``hits`` rows (frame, piece, peak): 118 x sqrt(peak / loud),
-    loud the piece's 95th-percentile peak in this song (a GM sound's amplitude goes with velocity²)."""
-    vel = np.zeros(len(hits), dtype=int)
-    for k in np.unique(hits[:, 1]).astype(int):
-        sel = hits[:, 1] == k
-        loud = float(np.percentile(hits[sel, 2], 95)) or 1.0
-        vel[sel] = np.clip(np.round(118 * np.sqrt(hits[sel, 2] / loud)), 1, 127)
-    return vel
+def _flux(raw: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(B, N) how much each band rises over each hit: the most in FLUX_FRAMES after it less before it."""
+    t = np.clip(np.round(frames).astype(int), 0, raw.shape[1] - 1)
+    before = raw[:, np.clip(t + FLUX_FRAMES[0], 0, raw.shape[1] - 1)]
+    after = np.max([raw[:, np.clip(t + k, 0, raw.shape[1] - 1)] for k in range(FLUX_FRAMES[1] + 1)], axis=0)
+    return np.maximum(after - before, 0.0)
 
 
-def _top(raw: np.ndarray) -> np.ndarray:
-    return raw[3 * raw.shape[0] // 4:].sum(axis=0)
-
-
-def _at(raw: np.ndarray, frames: np.ndarray, offset: int = 0) -> np.ndarray:
-    return np.clip(np.round(frames).astype(int) + offset, 0, raw.shape[1] - 1)
-
-
-def notes(hits: np.ndarray, raw: np.ndarray, frame_s: float) -> np.ndarray:
-    """(N,) GM notes of ``hits``: each piece's note, but a ride hit whose top bands (raw : (B, T) band
-    magnitudes; the top quarter) still hold CRASH_SUSTAIN of its level CRASH_RING_S later is a crash,
-    an open hi-hat hit whose top bands keep less than OPEN_SUSTAIN of its level OPEN_RING_S later is a
-    closed one, and a closed hi-hat hit both soft and dark (centroid and level in the lowest fifth of the
-    song's closed hats, 10 or more of them) is the pedal."""
-    out = np.array([PIECES[int(k)].note for k in hits[:, 1]], dtype=int)
-    if not len(hits):
-        return out
-    top = _top(raw)
-    f = _at(raw, hits[:, 0] + 0.5)
-    level = np.maximum(top[f], top[_at(raw, f, 1)])
-    ride = np.flatnonzero(out == [p.note for p in PIECES if p.name == "ride"][0])
-    later = _at(raw, f[ride], int(round(CRASH_RING_S / frame_s)))
-    out[ride[top[later] > CRASH_SUSTAIN * level[ride]]] = CRASH
-    closed = [p.note for p in PIECES if p.name == "hihat"][0]
-    opened = np.flatnonzero(out == [p.note for p in PIECES if p.name == "hihat_open"][0])
-    later = _at(raw, f[opened], int(round(OPEN_RING_S / frame_s)))
-    out[opened[top[later] < OPEN_SUSTAIN * level[opened]]] = closed
-    hats = np.flatnonzero(out == closed)
-    if hats.size >= 10:
-        spec = raw[:, f[hats]]
-        centroid = (np.arange(raw.shape[0])[:, None] * spec).sum(axis=0) / np.maximum(spec.sum(axis=0), 1e-9)
-        low = (centroid < np.percentile(centroid, 20)) & (level[hats] < np.percentile(level[hats], 20))
-        out[hats[low]] = HIHAT_PEDAL
+def notes(hits: np.ndarray, raw: np.ndarray) -> np.ndarray:
+    """(N,) GM notes of ``hits``: each class's note; the toms floor, mid or high by the centroid of
+    their rise below 1/3 of the bands (raw : (B, T) band magnitudes), split at the song's tom
+    centroids' thirds (one tom note when fewer than 6 toms)."""
+    out = np.array([CLASSES[int(c)][1][0] for c in hits[:, 1]], dtype=int)
+    toms = np.flatnonzero(hits[:, 1] == TOM)
+    if toms.size >= 6:
+        low = _flux(raw, hits[toms, 0])[: raw.shape[0] // 3]
+        centroid = (np.arange(low.shape[0])[:, None] * low).sum(axis=0) / np.maximum(low.sum(axis=0), 1e-9)
+        cuts = np.percentile(centroid, [100 / 3, 200 / 3])
+        out[toms] = np.take(TOM_NOTES, np.searchsorted(cuts, centroid))
     return out
+
+
+def velocities(hits: np.ndarray, raw: np.ndarray) -> np.ndarray:
+    """(N,) int MIDI velocities 1..127: 118 x sqrt(loudness / the class's loud hits' loudness in this song,
+    the LOUD_PERCENTILE) (a GM sound's amplitude goes with velocity²). A hit's loudness is its bands'
+    rise (raw : (B, T)) weighted by the class's mean rise over its likelier half of hits in the song,
+    so that a hi-hat played with a kick is measured in the hi-hat's bands."""
+    vel = np.zeros(len(hits), dtype=int)
+    flux = _flux(raw, hits[:, 0]) if len(hits) else np.zeros((raw.shape[0], 0))
+    for c in np.unique(hits[:, 1]).astype(int):
+        sel = np.flatnonzero(hits[:, 1] == c)
+        sure = sel[hits[sel, 2] >= np.median(hits[sel, 2])]
+        profile = flux[:, sure].mean(axis=1)
+        level = profile @ flux[:, sel] / max(float(profile @ profile), 1e-12)
+        loud = float(np.percentile(level, LOUD_PERCENTILE)) or 1.0
+        vel[sel] = np.clip(np.round(118 * np.sqrt(np.maximum(level, 0.0) / loud)), 1, 127)
+    return vel

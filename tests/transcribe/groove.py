@@ -143,10 +143,11 @@ def _accompaniment_smf(song: str, start_s: float, duration_s: float, path: Path)
     return _smf(head + msgs + tail, path)
 
 
-def _fluidsynth(mid: Path, wav: Path) -> np.ndarray:
-    """FluidSynth's render of ``mid`` with fluid-soundfont-gm (its default reverb and chorus), mono."""
-    subprocess.run(["fluidsynth", "-ni", "-q", "-g", "0.6", "-r", str(SAMPLE_RATE), "-F", str(wav),
-                    str(SOUNDFONT), str(mid)], check=True, capture_output=True, timeout=600)
+def _fluidsynth(mid: Path, wav: Path, soundfont: Path = SOUNDFONT, reverb: bool = True) -> np.ndarray:
+    """FluidSynth's render of ``mid`` with ``soundfont`` (fluid-soundfont-gm; its default chorus, and its
+    default reverb unless ``reverb`` is False), mono."""
+    subprocess.run(["fluidsynth", "-ni", "-q", "-g", "0.6", "-r", str(SAMPLE_RATE), "-R", str(int(reverb)),
+                    "-F", str(wav), str(soundfont), str(mid)], check=True, capture_output=True, timeout=600)
     with wave.open(str(wav), "rb") as w:
         pcm = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").reshape(-1, w.getnchannels())
     return pcm.astype(np.float64).mean(axis=1) / 32768.0

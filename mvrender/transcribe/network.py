@@ -1,0 +1,103 @@
+"""The onset network: a small feed-forward net that reads the band spectrogram around each 10 ms frame and
+says, per drum class, how likely a hit starts there (after Vogl et al., "Drum transcription via joint beat
+and drum modeling using convolutional recurrent neural networks", 2017, shrunk to what numpy runs in a
+fraction of a second a minute of audio).
+
+    x = features(bands)                   # (T, 2 * n_bands) float32: log magnitudes, the song's loudness
+    p = Network.load().activations(x)     # (T, len(CLASSES)) float32 in 0..1
+
+Layer 1 maps each frame's bands to F_HIDDEN features (the same weights for every frame); layer 2 reads
+those over the CONTEXT frames around the frame; layer 3 gives one sigmoid per class. The weights
+(network.npz, about 0.3 MB) are trained by tools/train_transcriber.py on drum parts it makes up, played
+through other soundfonts than the one the tests and benchmark use; nothing is downloaded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from mvrender.resources import package_root
+
+WEIGHTS = package_root() / "transcribe" / "network.npz"
+# What the network tells apart, with the GM notes each class stands for (the first is the one written).
+CLASSES: tuple[tuple[str, tuple[int, ...]], ...] = (
+    ("kick", (36, 35)),
+    ("snare", (38, 37, 39, 40)),
+    ("hihat", (42,)),
+    ("hihat_pedal", (44,)),
+    ("hihat_open", (46,)),
+    ("tom", (47, 41, 43, 45, 48, 50)),
+    ("crash", (49, 52, 55, 57)),
+    ("ride", (51, 53, 59)),
+)
+GM_NAMES = {36: "kick", 38: "snare", 42: "closed hi-hat", 44: "hi-hat pedal", 46: "open hi-hat",
+            50: "high tom", 47: "mid tom", 43: "floor tom", 49: "crash", 51: "ride"}
+CONTEXT = np.arange(-4, 7)        # frames read around each frame (the sound of a hit grows after its start)
+F_HIDDEN, HIDDEN = 48, 256
+LOG_GAIN = 1000.0                 # log1p(LOG_GAIN * magnitude / the song's loud frame)
+
+
+def class_of_note(note: int) -> int:
+    """Index into CLASSES of a GM drum note, -1 for a note no class stands for."""
+    for i, (_, notes) in enumerate(CLASSES):
+        if int(note) in notes:
+            return i
+    return -1
+
+
+def features(v: np.ndarray, raw: np.ndarray) -> np.ndarray:
+    """(T, 2B) float32 from the percussive and whole band magnitudes ``v``, ``raw`` (B, T): log1p of each
+    in units of the song's loud frame (the 99.5th percentile of the whole sound's frame sums), so the
+    song's gain does not matter."""
+    ref = max(float(np.percentile(raw.sum(axis=0), 99.5)), 1e-9) / raw.shape[0]
+    return np.log1p(LOG_GAIN / ref * np.concatenate([v, raw], axis=0).T).astype(np.float32)
+
+
+def padded(x: np.ndarray) -> np.ndarray:
+    """``x`` (T, D) with the zero rows before and after it that the CONTEXT windows read past its ends."""
+    z = np.zeros((-int(CONTEXT[0]), x.shape[1]), x.dtype), np.zeros((int(CONTEXT[-1]), x.shape[1]), x.dtype)
+    return np.concatenate([z[0], x, z[1]])
+
+
+@dataclass(frozen=True)
+class Network:
+    """Weights: mean, std (D,) feature standardisation; w1 (D, F_HIDDEN), b1; w2 (len(CONTEXT) *
+    F_HIDDEN, HIDDEN), b2; w3 (HIDDEN, C), b3; thresholds (C,) the pick level of each class."""
+
+    mean: np.ndarray
+    std: np.ndarray
+    w1: np.ndarray
+    b1: np.ndarray
+    w2: np.ndarray
+    b2: np.ndarray
+    w3: np.ndarray
+    b3: np.ndarray
+    thresholds: np.ndarray
+
+    @classmethod
+    @lru_cache(maxsize=1)
+    def load(cls, path: Path = WEIGHTS) -> "Network":
+        with np.load(path) as z:
+            return cls(**{k: z[k].astype(np.float32) for k in cls.__dataclass_fields__})
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **{k: np.asarray(getattr(self, k), np.float16 if k.startswith("w")
+                                                   else np.float32) for k in self.__dataclass_fields__})
+
+    def activations(self, x: np.ndarray, chunk: int = 4096, progress=None) -> np.ndarray:
+        """(T, C) float32 onset probabilities of features ``x`` (T, D); ``progress(n)`` is told of every
+        n frames done."""
+        z = np.maximum(padded((x - self.mean) / self.std) @ self.w1 + self.b1, 0.0)
+        out = np.zeros((x.shape[0], self.w3.shape[1]), np.float32)
+        for a in range(0, x.shape[0], chunk):
+            idx = np.arange(a, min(a + chunk, x.shape[0]))
+            win = z[idx[:, None] + (CONTEXT - CONTEXT[0])[None, :]].reshape(idx.size, -1)
+            h = np.maximum(win @ self.w2 + self.b2, 0.0)
+            out[idx] = 1.0 / (1.0 + np.exp(-(h @ self.w3 + self.b3)))
+            if progress is not None:
+                progress(idx.size)
+        return out

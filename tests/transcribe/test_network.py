@@ -1,0 +1,73 @@
+"""The onset network: its training's gradients are right (finite differences), the shipped network runs
+what the training trained (the same outputs on the same windows), its weights file is complete, and the
+made-up training parts are playable drum parts. Training itself is tools/train_transcriber.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mvrender.transcribe import network as nw
+from tools import train_transcriber as tt
+
+
+def _trainer(d: int = 5, seed: int = 3) -> tt.Trainer:
+    rng = np.random.default_rng(seed)
+    tr = tt.Trainer(rng.normal(size=(50, d)).astype(np.float32), seed=seed)
+    tr.p = {k: v.astype(np.float64) + rng.normal(0, 0.05, v.shape) for k, v in tr.p.items()}
+    return tr
+
+
+def test_the_training_gradients_match_finite_differences():
+    rng = np.random.default_rng(0)
+    tr = _trainer()
+    xw = rng.normal(size=(6, len(nw.CONTEXT), 5))
+    target = rng.choice([0.0, 0.5, 1.0], size=(6, len(nw.CLASSES)), p=[0.8, 0.1, 0.1])
+    _, grads = tr.gradients(xw, target)
+    for name, g in grads.items():
+        for idx in [tuple(rng.integers(0, s) for s in g.shape) for _ in range(4)]:
+            keep = tr.p[name][idx]
+            tr.p[name][idx] = keep + 1e-6
+            up, _ = tr.gradients(xw, target)
+            tr.p[name][idx] = keep - 1e-6
+            down, _ = tr.gradients(xw, target)
+            tr.p[name][idx] = keep
+            assert g[idx] == pytest.approx((up - down) / 2e-6, rel=1e-3, abs=1e-9), (name, idx)
+
+
+def test_the_network_runs_what_was_trained():
+    """Network.activations on a whole song = the trainer's forward pass on each frame's window (zeros
+    past the ends), so a trained network transcribes as it was measured."""
+    rng = np.random.default_rng(1)
+    tr = _trainer()
+    x = rng.normal(size=(40, 5)).astype(np.float32)
+    net = tr.network(np.full(len(nw.CLASSES), 0.5))
+    net = nw.Network(**{k: np.asarray(getattr(net, k), np.float64) for k in nw.Network.__dataclass_fields__})
+    xs = nw.padded((x - tr.mean) / tr.std)
+    frames = np.arange(len(x))
+    xw = xs[frames[:, None] + (nw.CONTEXT - nw.CONTEXT[0])[None, :]]
+    z1 = np.maximum(xw @ tr.p["w1"] + tr.p["b1"], 0.0).reshape(len(x), -1)
+    z2 = np.maximum(z1 @ tr.p["w2"] + tr.p["b2"], 0.0)
+    want = 1 / (1 + np.exp(-(z2 @ tr.p["w3"] + tr.p["b3"])))
+    np.testing.assert_allclose(net.activations(x, chunk=7), want, rtol=1e-4, atol=1e-6)
+
+
+def test_the_shipped_weights_fit_the_network():
+    net = nw.Network.load()
+    d = 2 * 74
+    assert net.mean.shape == net.std.shape == (d,) and np.all(net.std > 0)
+    assert net.w1.shape == (d, nw.F_HIDDEN) and net.w2.shape == (len(nw.CONTEXT) * nw.F_HIDDEN, nw.HIDDEN)
+    assert net.w3.shape == (nw.HIDDEN, len(nw.CLASSES)) and net.b3.shape == (len(nw.CLASSES),)
+    assert np.all((net.thresholds > 0.05) & (net.thresholds < 0.95))
+    assert all(np.isfinite(getattr(net, k)).all() for k in nw.Network.__dataclass_fields__)
+
+
+def test_the_made_up_parts_are_drum_parts():
+    for seed in range(5):
+        part = tt.made_up_part(np.random.default_rng(seed), 30.0)
+        assert len(part) > 60 and np.all(np.diff(part[:, 0]) >= 0)
+        assert part[0, 0] >= 0 and part[-1, 0] < 30.0
+        assert np.all((part[:, 2] >= 1) & (part[:, 2] <= 127))
+        classes = np.array([nw.class_of_note(n) for n in part[:, 1]])
+        assert np.all(classes >= 0)
+        assert {0, 1, 2} <= set(classes.tolist())
