@@ -83,8 +83,13 @@ class FrameRenderer:
         self.aov = (mi.load_dict({"type": "aov", "aovs": "albedo:albedo,nn:sh_normal"})
                     if r.denoise_aux and self.denoiser is not None and not cfg.output.alpha else None)
         # streaks: where each pixel's surface goes over its sub-frame's slice of the shutter
-        self.streaks = (Streaks(self) if r.motion_streaks and r.motion_blur > 0 and not cfg.output.alpha
-                        and not self.variant.startswith("scalar") else None)
+        streaks = r.motion_streaks and r.motion_blur > 0 and not cfg.output.alpha
+        if streaks and self.variant.startswith("scalar"):
+            warnings.warn("mvrender: render.motion_streaks needs a vectorised variant (its pass reads the "
+                          f"shapes' ids); {self.variant} renders the sub-frames without streaks",
+                          RuntimeWarning)
+            streaks = False
+        self.streaks = Streaks(self) if streaks else None
 
     # -- sub-frames --------------------------------------------------------------------------------------
     def block_frames(self, b: int) -> tuple[int, int]:

@@ -124,3 +124,26 @@ def test_a_real_frame_streaks_only_where_the_drummer_moves():
     for y, x in zip(*np.nonzero(speed > 0.5)):
         near[max(0, y - R):y + R + 1, max(0, x - R):x + R + 1] = True
     assert not np.any(changed & ~near)                                   # the rest of the picture as it was
+
+
+def test_streaks_on_the_scalar_fallback_are_refused_out_loud():
+    """scalar_rgb (no libLLVM, no CUDA) cannot run the streaks' pass: the render says so and renders the
+    sub-frames as they are, rather than dropping the streaks silently. In a subprocess: the variant is
+    process-wide."""
+    import subprocess
+    import sys
+
+    code = (
+        "import warnings, numpy as np\n"
+        "from mvrender import pipeline\n"
+        "req = pipeline.demo_request(); song = pipeline.read_song(req)\n"
+        "cfg = pipeline.config_of(pipeline.Request(midi=req.midi, config='preview', overrides=("
+        "'render.width=32', 'render.height=18', 'render.spp=1', 'render.detail=0.2')))\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    r = pipeline.frame_renderer(song, cfg, song.motion(np.array([1.0])), variant='scalar_rgb')\n"
+        "print(r.variant, r.streaks, [str(x.message) for x in w if 'motion_streaks' in str(x.message)])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    said = "mvrender: render.motion_streaks needs"
+    assert out.stdout.startswith("scalar_rgb None ") and said in out.stdout, out.stdout
