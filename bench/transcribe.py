@@ -6,8 +6,10 @@ of the held-out totals.
 
     .venv/bin/python bench/transcribe.py [--seconds 90] [--files funk,gospel]
 
-Prints one row per file and mix (F per class, the reference count in brackets) and the pooled F
-(matches, references and estimates summed over the files) of the held-out files and of the tuned ones.
+Prints one row per file and mix (F per class, the reference count in brackets; the beats' F-measure
+against the file's own tempo map, mir_eval ±70 ms, and the tempo found over the played one) and the
+pooled F (matches, references and estimates summed over the files) of the held-out files and of the
+tuned ones, with their mean beat F.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np  # noqa: E402
+
 from mvrender.transcribe import transcribe_file  # noqa: E402
 from tests.transcribe.groove import (  # noqa: E402
     ACCOMPANIMENTS,
@@ -30,8 +34,10 @@ from tests.transcribe.groove import (  # noqa: E402
     class_of,
     groove_clip,
     have_fluidsynth,
+    reference_beats,
     render_clip,
     score,
+    score_beats,
 )
 
 COLUMNS = (*CLASSES, "all")
@@ -68,7 +74,9 @@ def main() -> int:
     if args.files:
         names = [n for n in names if any(k in n for k in args.files.split(","))]
     table = {("held out", False): [], ("held out", True): [], ("tuned", False): [], ("tuned", True): []}
-    print(f"{'file':62s} {'mix':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS) + "  audio  time")
+    beats = {k: [] for k in table}
+    print(f"{'file':62s} {'mix':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS)
+          + "  audio  time  beat F  tempo")
     with tempfile.TemporaryDirectory(prefix="mvrender-bench-") as tmp:
         for i, name in enumerate(names):
             whole = groove_clip(name)
@@ -88,15 +96,19 @@ def main() -> int:
                 label += f" [{SPLITS.get(name, 'train')}{', tuned' if name in TUNED_ON else ''}]"
                 mix = "drums" if acc is None else "+" + Path(acc).stem.removeprefix("freedoom_")
                 cells = " ".join(f"{s[c][0]:5.2f} ({s[c][3]:4d})" for c in COLUMNS)
-                print(f"{label:62s} {mix:14s} {cells} {clip.duration_s:5.0f}s {dt:5.1f}s", flush=True)
+                bf, ratio = score_beats(reference_beats(name, 0.0, clip.duration_s), part.beats)
+                beats[(tag, acc is not None)].append(bf)
+                print(f"{label:62s} {mix:14s} {cells} {clip.duration_s:5.0f}s {dt:5.1f}s  {bf:5.2f}  "
+                      f"{ratio:4.2f}x", flush=True)
     print()
-    print(f"{'pooled F':62s} {'':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS))
+    print(f"{'pooled F':62s} {'':14s} " + " ".join(f"{c:>12s}" for c in COLUMNS) + "  mean beat F")
     for (tag, mixed), rows in table.items():
         if rows:
             f = pooled(rows)
             mix = "+accompaniment" if mixed else "drums"
             label = f"{tag} ({len(rows)} files)"
-            print(f"{label:62s} {mix:14s} " + " ".join(f"{f[c]:12.3f}" for c in COLUMNS))
+            print(f"{label:62s} {mix:14s} " + " ".join(f"{f[c]:12.3f}" for c in COLUMNS)
+                  + f"  {np.mean(beats[(tag, mixed)]):11.3f}")
     return 0
 
 

@@ -6,10 +6,12 @@ of two Freedoom songs under them (d_dm09 and d_e4m3, transposed and with their p
 the two songs the tests and the benchmark mix in), at -14 to 0 dB.
 
     apt-get install fluidsynth timgm6mb-soundfont csound-soundfont avldrums.lv2-soundfont
-    .venv/bin/python tools/train_transcriber.py [--clips 240] [--epochs 12]   # ~25 min on 2 cores
+    .venv/bin/python tools/train_transcriber.py [--out mvrender/transcribe/network.npz]   # ~40 min, 2 cores
 
-The last tenth of the clips is held out: the pick threshold of each class is the one with the best
-F-measure (±50 ms) there, and the script prints the held-out F per class.
+It trains one network per recipe (RECIPES: the soundfonts as they are; and with an FM kit and
+mvrender's own synthesiser added and the drums retuned) and ships them as one ensemble. The last tenth
+of each recipe's clips is held out: the pick level of each class is the one with the best F-measure
+(±50 ms) there, for each member and for the ensemble, and the script prints the held-out F per class.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import argparse
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from multiprocessing import Pool
 from pathlib import Path
 
@@ -49,7 +52,30 @@ POSITIVE_WEIGHT, WEIGHT_DECAY = 5.0, 1e-5
 CACHE = Path(tempfile.gettempdir()) / "mvrender-train-transcriber"
 
 
-def made_up_part(rng: np.random.Generator, duration_s: float) -> np.ndarray:
+@dataclass(frozen=True)
+class Recipe:
+    """How one member of the shipped ensemble is trained: which drum sources (rows of DRUM_FONTS), how
+    often the drums are played faster or slower (SPEED), how many clips (the last tenth held out) and
+    epochs, how often an accompaniment is mixed in, how many ghost notes at most (the chance of one on a
+    grid step), and the first clip's seed. Each recipe's clips and trained member are cached under
+    CACHE/<name>."""
+
+    name: str
+    fonts: tuple[int, ...]
+    speed_p: float
+    clips: int
+    epochs: int
+    acc_p: float = 0.5
+    ghosts: float = 0.45
+    seed0: int = 0
+
+
+RECIPES = (Recipe("plain", (0, 1, 2, 3), 0.0, 480, 14),     # the soundfonts as they are
+           Recipe("varied", (0, 1, 2, 3, 4, 5), 0.7, 520, 14),   # + FM and synthesised kits, retuned
+           Recipe("busy", (0, 1, 2, 3, 4, 5), 0.3, 520, 14, acc_p=0.8, ghosts=0.7, seed0=10000))
+
+
+def made_up_part(rng: np.random.Generator, duration_s: float, ghosts: float = 0.45) -> np.ndarray:
     """(N, 3) rows (time_s, GM note, velocity): sections of grooves on a 16th / triplet / 8th grid with
     a time-keeper (closed, open or pedal hi-hat, ride), kicks, backbeats and ghost notes, fills on the
     toms, crashes on section starts, human timing, and a few notes anywhere."""
@@ -63,7 +89,7 @@ def made_up_part(rng: np.random.Generator, duration_s: float) -> np.ndarray:
         keep_every = int(rng.choice([1, 2] if sub != 2 else [1]))
         p_kick = rng.uniform(0.05, 0.5, size=4 * sub)
         p_kick[0] = rng.uniform(0.7, 1.0)
-        p_ghost = rng.uniform(0.0, 0.45)
+        p_ghost = rng.uniform(0.0, ghosts)
         # every piece at its own level, as drummers play (a kick at 50 under a backbeat at 110)
         base = {n: rng.uniform(30, 120) for n in (36, 38, 42, 46, 44, 51, 49)}
         p_kick_ghost = rng.uniform(0.0, 0.2)
@@ -150,27 +176,29 @@ def _shuffled_accompaniment(rng, folder: Path) -> Path:
     return folder / "acc.mid"
 
 
-def make_clip(seed: int) -> Path:
-    """CACHE/clip_<seed>.npz: features x (T, D) float16 and labels y (T, C) uint8 (2 at an onset's frame,
-    1 beside it) of one made-up clip."""
-    out = CACHE / f"clip_{seed:04d}.npz"
+def make_clip(job: tuple[Recipe, int]) -> Path:
+    """CACHE/<recipe>/clip_<seed>.npz: features x (T, D) float16 and labels y (T, C) uint8 (2 at an
+    onset's frame, 1 beside it) of one made-up clip."""
+    recipe, seed = job
+    out = CACHE / recipe.name / f"clip_{seed:04d}.npz"
     if out.exists():
         return out
-    rng = np.random.default_rng(seed)
-    fonts, w = [f for f, _, _ in DRUM_FONTS], np.array([p for _, _, p in DRUM_FONTS])
-    i = int(rng.choice(len(fonts), p=w / w.sum()))
-    font, channel = fonts[i], DRUM_FONTS[i][1]
-    part = made_up_part(rng, CLIP_S)
+    rng = np.random.default_rng(recipe.seed0 + seed)
+    rows = [DRUM_FONTS[i] for i in recipe.fonts]
+    w = np.array([p for _, _, p in rows])
+    font, channel, _ = rows[int(rng.choice(len(rows), p=w / w.sum()))]
+    part = made_up_part(rng, CLIP_S, recipe.ghosts)
     if channel == 0:
         part[:, 1] = [AVL_NOTES.get(int(n), int(n)) for n in part[:, 1]]
     n = int(CLIP_S * groove.SAMPLE_RATE)
-    speed = float(np.exp(rng.uniform(*np.log(SPEED)))) if rng.random() < 0.7 else 1.0
+    speed = float(np.exp(rng.uniform(*np.log(SPEED)))) if recipe.speed_p and rng.random() < recipe.speed_p \
+        else 1.0
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         reverb = bool(rng.random() < 0.7)
         mix = _fitted(_drums(part, font, channel, folder, reverb), speed, n)
         part[:, 0] /= speed
-        if rng.random() < 0.5:
+        if rng.random() < recipe.acc_p:
             acc = groove._fit(groove._fluidsynth(_shuffled_accompaniment(rng, folder), folder / "a.wav",
                                                  SF2 / str(rng.choice(ACC_FONTS)), reverb), n)
             db = rng.uniform(-14, 0)
@@ -186,7 +214,7 @@ def make_clip(seed: int) -> Path:
         if c >= 0 and f < len(y):
             y[max(f - 1, 0): f + 2, c] = np.maximum(y[max(f - 1, 0): f + 2, c], 1)
             y[f, c] = 2
-    CACHE.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
     np.savez(out, x=x.astype(np.float16), y=y)
     return out
 
@@ -280,8 +308,9 @@ def train(x, y, idx, epochs: int, batch: int = 512) -> Trainer:
     return tr
 
 
-def held_out_thresholds(net: nw.Network, paths: list[Path]) -> np.ndarray:
-    """(C,) each class's pick level with the best pooled F (±50 ms) over the held-out clips; prints them."""
+def held_out_thresholds(net, paths: list[Path]) -> np.ndarray:
+    """(C,) each class's pick level with the best pooled F (±50 ms) of ``net`` (a Network or an
+    Ensemble) over the held-out clips ``paths``; prints them."""
     from mvrender.transcribe.hits import peak_frames
 
     levels = np.round(np.arange(0.15, 0.85, 0.05), 2)
@@ -305,6 +334,24 @@ def held_out_thresholds(net: nw.Network, paths: list[Path]) -> np.ndarray:
     return np.asarray(best)
 
 
+def member(recipe: Recipe, pool) -> tuple[nw.Network, list[Path]]:
+    """The recipe's trained network (cached as CACHE/<name>/member.npz) and its held-out clips."""
+    t0 = time.perf_counter()
+    n_val = max(1, recipe.clips // 10)
+    cached = CACHE / recipe.name / "member.npz"
+    seeds = range(recipe.clips - n_val if cached.exists() else 0, recipe.clips)   # trained: the held-out
+    paths = pool.map(make_clip, [(recipe, i) for i in seeds], chunksize=4)
+    print(f"{recipe.name}: {len(paths)} clips in {time.perf_counter() - t0:.0f} s", flush=True)
+    if cached.exists():
+        return nw.Network.load(cached), paths[-n_val:]
+    x, y, idx = load(paths[:-n_val])
+    trainer = train(x, y, idx, recipe.epochs)
+    net = trainer.network(np.full(len(nw.CLASSES), 0.5))
+    net = trainer.network(held_out_thresholds(net, paths[-n_val:]))
+    net.save(cached)
+    return net, paths[-n_val:]
+
+
 def _matched(ref: np.ndarray, est: np.ndarray, window: int) -> int:
     """Greedy one-to-one matches of frame lists within ``window`` frames."""
     used, n = set(), 0
@@ -318,25 +365,22 @@ def _matched(ref: np.ndarray, est: np.ndarray, window: int) -> int:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--clips", type=int, default=240)
-    ap.add_argument("--epochs", type=int, default=12)
     ap.add_argument("--out", type=Path, default=nw.WEIGHTS)
     args = ap.parse_args()
     missing = [f for f, c, _ in DRUM_FONTS if c >= 0 and not (SF2 / f).exists()]
     if missing:
         print(f"needs the soundfonts {', '.join(missing)} in {SF2} (see the docstring)", file=sys.stderr)
         return 2
-    CACHE.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    members, held_out = [], []
     with Pool(2) as pool:
-        paths = pool.map(make_clip, range(args.clips), chunksize=4)
-    print(f"{len(paths)} clips in {time.perf_counter() - t0:.0f} s", flush=True)
-    n_val = max(1, len(paths) // 10)
-    x, y, idx = load(paths[:-n_val])
-    trainer = train(x, y, idx, args.epochs)
-    net = trainer.network(np.full(len(nw.CLASSES), 0.5))
-    net = trainer.network(held_out_thresholds(net, paths[-n_val:]))
-    net.save(args.out)
+        for recipe in RECIPES:
+            net, val = member(recipe, pool)
+            members.append(net)
+            held_out += val
+    print(f"the ensemble of {len(members)}, on all {len(held_out)} held-out clips:")
+    ens = nw.Ensemble(members=tuple(members), thresholds=np.full(len(nw.CLASSES), 0.5))
+    ens = nw.Ensemble(members=ens.members, thresholds=held_out_thresholds(ens, held_out))
+    ens.save(args.out)
     print(f"wrote {args.out} ({args.out.stat().st_size / 1e3:.0f} kB)")
     return 0
 

@@ -22,7 +22,7 @@ from mvrender.errors import AudioError
 from mvrender.transcribe import beats as beat_tracking
 from mvrender.transcribe import hits as hit_picking
 from mvrender.transcribe import smf
-from mvrender.transcribe.network import CLASSES, Network, features
+from mvrender.transcribe.network import CLASSES, Ensemble, features
 from mvrender.transcribe.spectrum import HOP, SAMPLE_RATE, BandSpectrogram
 from mvrender.video.onsets import detect_onsets
 
@@ -60,7 +60,7 @@ def transcribe(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress: tq
     step = progress.update if progress is not None else None
     bands = BandSpectrogram.of(x, sample_rate, progress=step)
     frame_s = bands.hop / bands.sample_rate
-    net = Network.load()
+    net = Ensemble.load()
     act = net.activations(features(bands.v, bands.raw), progress=step)
     hits = hit_picking.pick_hits(act, net.thresholds)
     notes = hit_picking.notes(hits, bands.raw)

@@ -3,13 +3,14 @@ says, per drum class, how likely a hit starts there (after Vogl et al., "Drum tr
 and drum modeling using convolutional recurrent neural networks", 2017, shrunk to what numpy runs in a
 fraction of a second a minute of audio).
 
-    x = features(bands)                   # (T, 2 * n_bands) float32: log magnitudes, the song's loudness
-    p = Network.load().activations(x)     # (T, len(CLASSES)) float32 in 0..1
+    x = features(bands.v, bands.raw)       # (T, 2 * n_bands) float32: log magnitudes, the song's loudness
+    p = Ensemble.load().activations(x)     # (T, len(CLASSES)) float32 in 0..1
 
 Layer 1 maps each frame's bands to F_HIDDEN features (the same weights for every frame); layer 2 reads
-those over the CONTEXT frames around the frame; layer 3 gives one sigmoid per class. The weights
-(network.npz, about 0.3 MB) are trained by tools/train_transcriber.py on drum parts it makes up, played
-through other soundfonts than the one the tests and benchmark use; nothing is downloaded.
+those over the CONTEXT frames around the frame; layer 3 gives one sigmoid per class. The package ships
+an ensemble of such networks (their activations averaged) with one pick level per class (network.npz,
+about 0.5 MB), trained by tools/train_transcriber.py on drum parts it makes up, played through other
+soundfonts than the one the tests and benchmark use; nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -66,7 +67,8 @@ def padded(x: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Network:
     """Weights: mean, std (D,) feature standardisation; w1 (D, F_HIDDEN), b1; w2 (len(CONTEXT) *
-    F_HIDDEN, HIDDEN), b2; w3 (HIDDEN, C), b3; thresholds (C,) the pick level of each class."""
+    F_HIDDEN, HIDDEN), b2; w3 (HIDDEN, C), b3; thresholds (C,) the pick level of each class (this network
+    alone)."""
 
     mean: np.ndarray
     std: np.ndarray
@@ -101,3 +103,36 @@ class Network:
             if progress is not None:
                 progress(idx.size)
         return out
+
+
+@dataclass(frozen=True)
+class Ensemble:
+    """Networks whose activations are averaged, and the pick level of each class for that average."""
+
+    members: tuple[Network, ...]
+    thresholds: np.ndarray
+
+    @classmethod
+    @lru_cache(maxsize=1)
+    def load(cls, path: Path = WEIGHTS) -> "Ensemble":
+        """From a file of ``thresholds`` and each member's fields as ``<i>.<field>``."""
+        fields = Network.__dataclass_fields__
+        with np.load(path) as z:
+            n = len({k.split(".")[0] for k in z.files if "." in k})
+            members = tuple(Network(**{k: z[f"{i}.{k}"].astype(np.float32) for k in fields})
+                            for i in range(n))
+            return cls(members=members, thresholds=z["thresholds"].astype(np.float32))
+
+    def save(self, path: Path) -> None:
+        arrays = {f"{i}.{k}": np.asarray(getattr(m, k), np.float16 if k.startswith("w") else np.float32)
+                  for i, m in enumerate(self.members) for k in Network.__dataclass_fields__}
+        np.savez_compressed(path, thresholds=np.asarray(self.thresholds, np.float32), **arrays)
+
+    def activations(self, x: np.ndarray, progress=None) -> np.ndarray:
+        """(T, C) float32: the members' activations of features ``x`` (T, D), averaged; ``progress(n)``
+        is told of the frames done, once over all members."""
+        out = np.zeros((x.shape[0], len(self.thresholds)), np.float32)
+        for i, m in enumerate(self.members):
+            last = i == len(self.members) - 1
+            out += m.activations(x, progress=progress if last else None)
+        return out / len(self.members)

@@ -99,6 +99,36 @@ def groove_clip(name: str, start_s: float = 0.0, duration_s: float | None = None
     return Clip(name, float(start_s), dur, notes)
 
 
+def reference_beats(name: str, start_s: float, duration_s: float) -> np.ndarray:
+    """The quarter notes of ``real_drums/<name>`` (its tempo map: the metronome the drummer played to)
+    within [start_s, start_s + duration_s), in seconds from ``start_s``."""
+    mid = mido.MidiFile(CORPUS / "real_drums" / name)
+    changes = sorted((sum(m.time for m in tr[:i + 1]), m.tempo) for tr in mid.tracks
+                     for i, m in enumerate(tr) if m.type == "set_tempo") or [(0, 500000)]
+    if changes[0][0] > 0:
+        changes.insert(0, (0, 500000))
+    beats, tick, t, k = [], 0, 0.0, 0
+    while t < start_s + duration_s:
+        while k + 1 < len(changes) and changes[k + 1][0] <= tick:
+            k += 1
+        if t >= start_s:
+            beats.append(t - start_s)
+        t += changes[k][1] / 1e6
+        tick += mid.ticks_per_beat
+    return np.asarray(beats)
+
+
+def score_beats(reference: np.ndarray, estimate: np.ndarray) -> tuple[float, float]:
+    """mir_eval's beat F-measure (±70 ms; beats of the first 5 s left out, as mir_eval does) and the
+    estimate's tempo over the reference's (2.0: double time, 0.5: half time)."""
+    import mir_eval
+
+    ref, est = mir_eval.beat.trim_beats(reference), mir_eval.beat.trim_beats(np.asarray(estimate, float))
+    if ref.size < 2 or est.size < 2:
+        return 0.0, float("nan")
+    return float(mir_eval.beat.f_measure(ref, est)), float(np.median(np.diff(ref)) / np.median(np.diff(est)))
+
+
 def _smf(messages: list[tuple[float, mido.Message]], path: Path) -> Path:
     """A type-0 file at 120 bpm, 480 PPQ (960 ticks a second) holding ``messages`` at their seconds."""
     mid = mido.MidiFile(type=0, ticks_per_beat=480)

@@ -53,13 +53,29 @@ def test_the_network_runs_what_was_trained():
 
 
 def test_the_shipped_weights_fit_the_network():
-    net = nw.Network.load()
+    ens = nw.Ensemble.load()
     d = 2 * 74
-    assert net.mean.shape == net.std.shape == (d,) and np.all(net.std > 0)
-    assert net.w1.shape == (d, nw.F_HIDDEN) and net.w2.shape == (len(nw.CONTEXT) * nw.F_HIDDEN, nw.HIDDEN)
-    assert net.w3.shape == (nw.HIDDEN, len(nw.CLASSES)) and net.b3.shape == (len(nw.CLASSES),)
-    assert np.all((net.thresholds > 0.05) & (net.thresholds < 0.95))
-    assert all(np.isfinite(getattr(net, k)).all() for k in nw.Network.__dataclass_fields__)
+    assert len(ens.members) >= 2 and ens.thresholds.shape == (len(nw.CLASSES),)
+    assert np.all((ens.thresholds > 0.05) & (ens.thresholds < 0.95))
+    for net in ens.members:
+        assert net.mean.shape == net.std.shape == (d,) and np.all(net.std > 0)
+        assert net.w1.shape == (d, nw.F_HIDDEN)
+        assert net.w2.shape == (len(nw.CONTEXT) * nw.F_HIDDEN, nw.HIDDEN)
+        assert net.w3.shape == (nw.HIDDEN, len(nw.CLASSES)) and net.b3.shape == (len(nw.CLASSES),)
+        assert all(np.isfinite(getattr(net, k)).all() for k in nw.Network.__dataclass_fields__)
+
+
+def test_an_ensemble_averages_its_members_and_saves_as_it_loads(tmp_path):
+    rng = np.random.default_rng(2)
+    nets = tuple(_trainer(seed=s).network(np.full(len(nw.CLASSES), 0.5)) for s in (4, 5))
+    ens = nw.Ensemble(members=nets, thresholds=np.linspace(0.2, 0.6, len(nw.CLASSES)))
+    x = rng.normal(size=(30, 5)).astype(np.float32)
+    np.testing.assert_allclose(ens.activations(x), (nets[0].activations(x) + nets[1].activations(x)) / 2,
+                               rtol=1e-6)
+    ens.save(tmp_path / "e.npz")
+    back = nw.Ensemble.load(tmp_path / "e.npz")
+    np.testing.assert_allclose(back.thresholds, ens.thresholds)
+    np.testing.assert_allclose(back.activations(x), ens.activations(x), atol=2e-3)   # float16 weights
 
 
 def test_the_made_up_parts_are_drum_parts():

@@ -31,15 +31,24 @@ def mvrender(*args):
 
 def contact_frames(motion, t_max: float) -> list[tuple[float, str, int]]:
     """(event time, type, contact frame) for every stroke before t_max: the frame where the limb's
-    effector (stick tip, beater, foot) is nearest the event's hit point."""
+    effector (stick tip, beater, foot) is nearest the event's hit point, among the frames nearer this
+    stroke than the same limb's strokes before and after it (after a soft tap the stick rests near the
+    drum, and that rest belongs to the tap, not to the accent that follows it)."""
     sites = list(motion.site_names)
     effector = {"L": "stick_tip.L", "R": "stick_tip.R", "RF": "beater.R", "LF": "foot.L"}
+    times = {limb: np.sort([float(e["time_s"]) for e in motion.events if str(e["limb"]) == limb])
+             for limb in effector}
     out = []
     for ev in motion.events:
         t, typ, limb = float(ev["time_s"]), str(ev["type"]), str(ev["limb"])
         if t >= t_max or effector.get(limb) not in sites or f"hit.{typ}" not in sites:
             continue
         near = np.arange(max(0, int(t * FPS) - 3), min(len(motion.frame_times), int(t * FPS) + 5))
+        own = times[limb]
+        before, after = own[own < t - 1e-6], own[own > t + 1e-6]
+        lo = (before[-1] + t) / 2 if before.size else -np.inf
+        hi = (after[0] + t) / 2 if after.size else np.inf
+        near = near[(near / FPS >= lo) & (near / FPS <= hi)]
         eff = motion.site_world[near, sites.index(effector[limb])]
         hit = motion.site_world[near, sites.index(f"hit.{typ}")]
         if limb == "LF":  # the foot presses the pedal: compare heights only
