@@ -56,26 +56,21 @@ CACHE = Path(tempfile.gettempdir()) / "mvrender-train-transcriber"
 class Recipe:
     """How one member of the shipped ensemble is trained: which drum sources (rows of DRUM_FONTS), how
     often the drums are played faster or slower (SPEED), how many clips (the last tenth held out) and
-    epochs, how often an accompaniment is mixed in, how many ghost notes at most (the chance of one on a
-    grid step), and the first clip's seed. Each recipe's clips and trained member are cached under
-    CACHE/<name>."""
+    epochs. Each recipe's clips and trained member are cached under CACHE/<name>. (A third recipe, with
+    more accompaniment and ghost notes, made the ensemble no better on the benchmark's files.)"""
 
     name: str
     fonts: tuple[int, ...]
     speed_p: float
     clips: int
     epochs: int
-    acc_p: float = 0.5
-    ghosts: float = 0.45
-    seed0: int = 0
 
 
 RECIPES = (Recipe("plain", (0, 1, 2, 3), 0.0, 480, 14),     # the soundfonts as they are
-           Recipe("varied", (0, 1, 2, 3, 4, 5), 0.7, 520, 14),   # + FM and synthesised kits, retuned
-           Recipe("busy", (0, 1, 2, 3, 4, 5), 0.3, 520, 14, acc_p=0.8, ghosts=0.7, seed0=10000))
+           Recipe("varied", (0, 1, 2, 3, 4, 5), 0.7, 520, 14))   # + FM and synthesised kits, retuned
 
 
-def made_up_part(rng: np.random.Generator, duration_s: float, ghosts: float = 0.45) -> np.ndarray:
+def made_up_part(rng: np.random.Generator, duration_s: float) -> np.ndarray:
     """(N, 3) rows (time_s, GM note, velocity): sections of grooves on a 16th / triplet / 8th grid with
     a time-keeper (closed, open or pedal hi-hat, ride), kicks, backbeats and ghost notes, fills on the
     toms, crashes on section starts, human timing, and a few notes anywhere."""
@@ -89,7 +84,7 @@ def made_up_part(rng: np.random.Generator, duration_s: float, ghosts: float = 0.
         keep_every = int(rng.choice([1, 2] if sub != 2 else [1]))
         p_kick = rng.uniform(0.05, 0.5, size=4 * sub)
         p_kick[0] = rng.uniform(0.7, 1.0)
-        p_ghost = rng.uniform(0.0, ghosts)
+        p_ghost = rng.uniform(0.0, 0.45)
         # every piece at its own level, as drummers play (a kick at 50 under a backbeat at 110)
         base = {n: rng.uniform(30, 120) for n in (36, 38, 42, 46, 44, 51, 49)}
         p_kick_ghost = rng.uniform(0.0, 0.2)
@@ -183,11 +178,11 @@ def make_clip(job: tuple[Recipe, int]) -> Path:
     out = CACHE / recipe.name / f"clip_{seed:04d}.npz"
     if out.exists():
         return out
-    rng = np.random.default_rng(recipe.seed0 + seed)
+    rng = np.random.default_rng(seed)
     rows = [DRUM_FONTS[i] for i in recipe.fonts]
     w = np.array([p for _, _, p in rows])
     font, channel, _ = rows[int(rng.choice(len(rows), p=w / w.sum()))]
-    part = made_up_part(rng, CLIP_S, recipe.ghosts)
+    part = made_up_part(rng, CLIP_S)
     if channel == 0:
         part[:, 1] = [AVL_NOTES.get(int(n), int(n)) for n in part[:, 1]]
     n = int(CLIP_S * groove.SAMPLE_RATE)
@@ -198,7 +193,7 @@ def make_clip(job: tuple[Recipe, int]) -> Path:
         reverb = bool(rng.random() < 0.7)
         mix = _fitted(_drums(part, font, channel, folder, reverb), speed, n)
         part[:, 0] /= speed
-        if rng.random() < recipe.acc_p:
+        if rng.random() < 0.5:
             acc = groove._fit(groove._fluidsynth(_shuffled_accompaniment(rng, folder), folder / "a.wav",
                                                  SF2 / str(rng.choice(ACC_FONTS)), reverb), n)
             db = rng.uniform(-14, 0)

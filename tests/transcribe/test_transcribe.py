@@ -37,7 +37,8 @@ def transcribed(gospel, tmp_path_factory):
 
 
 def test_held_out_groove_alone_f_measure(transcribed):
-    """Measured 0.99 / 0.93 / 0.87 (kick / snare / hi-hat) when this was written."""
+    """Measured 0.96 / 0.87 / 0.98 (kick / snare / hi-hat) with the onset networks (0.99 / 0.93 / 0.87
+    with the NMF before them)."""
     clip, part, _ = transcribed
     s = score(clip.reference, by_class(part))
     for c, floor in (("kick", 0.9), ("snare", 0.85), ("hihat", 0.82)):
@@ -45,7 +46,7 @@ def test_held_out_groove_alone_f_measure(transcribed):
 
 
 def test_held_out_groove_with_accompaniment_f_measure(gospel_mixed, tmp_path):
-    """With a Freedoom song's bass and chords under the drums; measured 0.99 / 0.90 / 0.86. No tom is
+    """With a Freedoom song's bass and chords under the drums; measured 0.99 / 0.95 / 0.96. No tom is
     played in this stretch, and the accompaniment's notes do not become toms."""
     clip, wav = gospel_mixed
     part = transcribe_file(wav, tmp_path / "m.mid", quiet=True)
@@ -53,6 +54,20 @@ def test_held_out_groove_with_accompaniment_f_measure(gospel_mixed, tmp_path):
     for c in ("kick", "snare", "hihat"):
         assert s[c][0] >= 0.75, f"{c}: F {s[c][0]:.3f} (P {s[c][1]:.3f}, R {s[c][2]:.3f})"
     assert np.isin(part.notes, [50, 47, 43]).sum() <= 3, part.counts()
+
+
+def test_a_ride_pattern_is_played_on_the_ride(tmp_path):
+    """15 s of the held-out bembe, whose time is kept on the ride (53 hits): measured F 0.72 for "other"
+    (precision 1.0), 30 ride notes written; the NMF before found none of them."""
+    from tests.transcribe.conftest import _need_fluidsynth
+    from tests.transcribe.groove import groove_clip, render_clip
+
+    _need_fluidsynth()
+    clip = groove_clip("gmd_drummer1_session2_112_afrocuban-bembe_122_beat_4-4.mid", 20.0, 15.0)
+    part = transcribe_file(render_clip(clip, tmp_path), tmp_path / "b.mid", quiet=True)
+    s = score(clip.reference, by_class(part))
+    assert s["other"][0] >= 0.6 and s["other"][1] >= 0.9, s["other"]
+    assert part.counts().get(51, 0) >= 20, part.counts()
 
 
 def test_the_beats_are_the_performance_s_beats(transcribed):
