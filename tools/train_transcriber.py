@@ -56,8 +56,9 @@ CACHE = Path(tempfile.gettempdir()) / "mvrender-train-transcriber"
 class Recipe:
     """How one member of the shipped ensemble is trained: which drum sources (rows of DRUM_FONTS), how
     often the drums are played faster or slower (SPEED), how many clips (the last tenth held out) and
-    epochs. Each recipe's clips and trained member are cached under CACHE/<name>. (A third recipe, with
-    more accompaniment and ghost notes, made the ensemble no better on the benchmark's files.)"""
+    epochs. Each recipe's clips and trained member are cached under CACHE/<name>. (Two third recipes made
+    the ensemble no better on the benchmark's held-out files: more accompaniment and ghost notes; each
+    kind of drum played alone through its own random EQ and level, then mixed.)"""
 
     name: str
     fonts: tuple[int, ...]
