@@ -155,11 +155,19 @@ def test_ray_processes_a_sigkilled_render_left_are_stopped_by_the_next_run(tmp_p
     os.kill(proc.pid, signal.SIGKILL)   # only the render itself: its Ray processes are left running
     proc.wait(timeout=30)
     time.sleep(1.0)
-    left = [p for p, start in procs if (st := ray_local._stat(p)) is not None and st[1] == start]
+    def alive(pids):
+        return [p for p, start in pids if (st := ray_local._stat(p)) is not None and st[1] == start]
+
+    left = alive(procs)
     assert left, "nothing was left running to test the clean-up on"
+    still = alive([(p, s) for p, s in procs if p in left])
     r = subprocess.run([*cmd, "--frames", "0:2", "--force"], cwd=REPO, env=env, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert "stopped" in r.stderr and "Ray processes that a killed render had left running" in r.stderr
-    assert not [p for p in left if (st := ray_local._stat(p)) is not None]
+    # Ray's own processes may notice the dead driver and exit by themselves before the next run looks:
+    # then there is nothing to stop and nothing to say (seen once under load); if any were running just
+    # before it started, the run must say it stopped them
+    said = "stopped" in r.stderr and "Ray processes that a killed render had left running" in r.stderr
+    assert said or not still, (still, r.stderr)
+    assert not [p for p in left if ray_local._stat(p) is not None]
     assert not list((cache / "ray").glob("*.json"))   # the second run's own record went with its Ray
