@@ -132,6 +132,33 @@ def test_cli_executor_ray_starts_a_loopback_instance(tmp_path, local_run):
     assert probe_video(out).n_frames == N
 
 
+def test_leftovers_of_a_dead_render_are_stopped_and_named(tmp_path, monkeypatch):
+    """A record whose render is gone: its processes still running are stopped (SIGTERM), named in one
+    warning, and the record removed; a record of a render still running is left alone."""
+    import json
+
+    from mvrender.video import ray_local
+
+    monkeypatch.setenv("MVRENDER_CACHE_DIR", str(tmp_path))
+    folder = tmp_path / "ray"
+    folder.mkdir()
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    leftover = subprocess.Popen(["sleep", "600"])
+    try:
+        start = ray_local._stat(leftover.pid)[1]
+        (folder / "dead.json").write_text(json.dumps({"driver": [gone.pid, 1],
+                                                      "processes": [[leftover.pid, start]]}))
+        me = [os.getpid(), ray_local._stat(os.getpid())[1]]
+        (folder / "live.json").write_text(json.dumps({"driver": me, "processes": [[leftover.pid, start]]}))
+        with pytest.warns(RuntimeWarning, match=f"stopped 1 Ray processes .*pids {leftover.pid}"):
+            assert ray_local.stop_leftovers(grace_s=5.0) == [leftover.pid]
+        assert leftover.wait(timeout=10) == -signal.SIGTERM
+        assert sorted(p.name for p in folder.iterdir()) == ["live.json"]
+    finally:
+        leftover.kill()
+
+
 def test_ray_processes_a_sigkilled_render_left_are_stopped_by_the_next_run(tmp_path):
     """SIGKILL cannot let a render stop its Ray instance; the next render that starts one stops them."""
     import json
@@ -160,14 +187,11 @@ def test_ray_processes_a_sigkilled_render_left_are_stopped_by_the_next_run(tmp_p
 
     left = alive(procs)
     assert left, "nothing was left running to test the clean-up on"
-    still = alive([(p, s) for p, s in procs if p in left])
     r = subprocess.run([*cmd, "--frames", "0:2", "--force"], cwd=REPO, env=env, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    # Ray's own processes may notice the dead driver and exit by themselves before the next run looks:
-    # then there is nothing to stop and nothing to say (seen once under load); if any were running just
-    # before it started, the run must say it stopped them
-    said = "stopped" in r.stderr and "Ray processes that a killed render had left running" in r.stderr
-    assert said or not still, (still, r.stderr)
+    # Ray's own processes may notice the dead driver and exit by themselves before the next run looks
+    # (seen under load): then there is nothing to stop and nothing to say, so what the run says is not
+    # asserted here but in test_leftovers_of_a_dead_render_are_stopped_and_named, without a race
     assert not [p for p in left if ray_local._stat(p) is not None]
     assert not list((cache / "ray").glob("*.json"))   # the second run's own record went with its Ray
