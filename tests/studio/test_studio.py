@@ -126,6 +126,26 @@ def test_the_timeline_scrubs_and_a_bar_range_loops(page):
     page.js("window.studio.audio.pause()")               # bar 2 came round again: the loop jumped back
 
 
+def test_apply_draws_the_director_s_new_shots_on_the_timeline(page):
+    """A director edit applied (a cut on every bar's downbeat) changes the shots, and the timeline shows
+    them at once (it is redrawn only when what it shows changes)."""
+    timeline = page.page.locator("#timeline")
+    shots, before = page.js("window.studio.info.shots.length"), _png(timeline.screenshot())
+    try:
+        page.js("() => { window.studio.configEdits['camera.director.phrase_bars'] = 1; }")
+        page.js("() => { document.getElementById('message').textContent = ''; }")
+        page.page.click("#apply")
+        page.wait_text("#message", "applied")
+        assert page.js("window.studio.info.shots.length") > shots
+        page.settle(2)
+        assert np.abs(_png(timeline.screenshot()) - before).max() > 50     # new cut marks drawn
+    finally:
+        page.js("() => { delete window.studio.configEdits['camera.director.phrase_bars']; "
+                "document.getElementById('message').textContent = ''; }")
+        page.page.click("#apply")
+        page.wait_text("#message", "applied")
+
+
 def test_the_url_opens_the_page_at_a_moment_and_playing(browser, server):
     p = Page(browser, server.url, "?t=12.5&play=1")
     try:

@@ -438,16 +438,17 @@ function rigColour(name) {
   return RIG_COLOURS[name];
 }
 
-let drawnTimeline = "";
+let drawnTimeline = "", drawnInfo = null;
 function drawTimeline() {
   // the bars, events, shots, loop range and camera keys: drawn again only when one of them (or the width)
-  // changed; the playhead moves over them by itself
+  // changed; the playhead moves over them by itself. A new info (after Apply) may bring new shots.
   const c = $("timeline"), g = c.getContext("2d");
   const keys = configEdits["camera.path"] || info.config.camera?.path || [];
   const state = [c.clientWidth, $("loop").checked, $("loop-from").value, $("loop-to").value,
     keys.map((k) => k.time).join(",")].join("|");
-  if (state === drawnTimeline) return;
+  if (state === drawnTimeline && info === drawnInfo) return;
   drawnTimeline = state;
+  drawnInfo = info;
   if (c.width !== c.clientWidth) c.width = c.clientWidth;
   const W = c.width, H = c.height, x = (s) => s / info.duration_s * W;
   g.clearRect(0, 0, W, H);
@@ -537,7 +538,6 @@ async function apply() {
     const r = await api("/api/apply", { config: configEdits, stage: stageEdits });
     info = { ...info, ...(await r.json()) };
     cameras.clear(); cueChunks.clear();
-    drawnTimeline = "";                                   // the director's shots may have changed
     const chosen = configEdits["camera.rig"];
     if (chosen && info.rigs.includes(chosen)) rig = chosen;
     fillRigs();
@@ -820,6 +820,7 @@ async function main() {
   studio.loaded = (t) => motionAt(t) !== null && (viewMode !== "rig" || cameraAt(t) !== null);
   studio.time = songTime; studio.audio = audio; studio.camera = viewCamera;
   Object.defineProperty(studio, "info", { get: () => info });      // the current one (Apply replaces it)
+  studio.configEdits = configEdits;                                 // what Apply sends
   studio.ready = true;
 }
 
