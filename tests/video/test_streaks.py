@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mvrender.scene.framing import project
-from mvrender.video.streaks import barycentric, pixel_motion, streak
+from mvrender.video.streaks import _pixels, barycentric, pixel_motion, streak
 
 
 def _camera(origin=(0.0, 1.0, -3.0), target=(0.0, 1.0, 0.0)) -> np.ndarray:
@@ -19,10 +18,6 @@ def _camera(origin=(0.0, 1.0, -3.0), target=(0.0, 1.0, 0.0)) -> np.ndarray:
     M = np.eye(4)
     M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = left, np.cross(d, left), d, o
     return M
-
-
-def _pixels(points, M, fov, W, H):
-    return project(points, M, fov, W / H)[0] * (W, H)
 
 
 def test_the_projection_puts_the_target_in_the_middle_and_left_on_the_left():
