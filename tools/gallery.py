@@ -20,7 +20,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "docs" / "gallery"
-JPEG_QUALITY = 85      # the README's pictures stay small in the repository (about 50 KB a still)
+JPEG_QUALITY = 85      # about 50 KB a still: quick to open from the README's links
 DEMO_MID = REPO / "demo" / "demo.mid"
 
 
@@ -107,7 +107,7 @@ def main(names: list[str]) -> int:
 
 
 def write_index() -> None:
-    """docs/gallery/README.md: every shot with its caption (the top-level README shows some)."""
+    """docs/gallery/README.md: every shot with its caption (made with the stills, never committed)."""
     from mvrender.fsio import write_text_atomic
 
     lines = ["# Gallery", "", "Stills of the demo song at the preview preset, by `tools/gallery.py`.", ""]

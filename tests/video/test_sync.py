@@ -48,7 +48,9 @@ def contact_frames(motion, t_max: float) -> list[tuple[float, str, int]]:
         before, after = own[own < t - 1e-6], own[own > t + 1e-6]
         lo = (before[-1] + t) / 2 if before.size else -np.inf
         hi = (after[0] + t) / 2 if after.size else np.inf
-        near = near[(near / FPS >= lo) & (near / FPS <= hi)]
+        ft = np.asarray(motion.frame_times)[near]
+        ours = (ft >= lo) & (ft <= hi)   # none when the limb's strokes are under a frame apart: the nearest
+        near = near[ours] if ours.any() else near[[np.argmin(np.abs(ft - t))]]
         eff = motion.site_world[near, sites.index(effector[limb])]
         hit = motion.site_world[near, sites.index(f"hit.{typ}")]
         if limb == "LF":  # the foot presses the pedal: compare heights only
