@@ -9,10 +9,11 @@ BLENDER_STAMP := $(VENV)/.blender
 VALIDATOR_STAMP := $(VENV)/.gltf-validator
 CHROMIUM_STAMP := $(VENV)/.chromium
 FLUID_STAMP := $(VENV)/.fluidsynth
+WEIGHTS := mvrender/transcribe/network.npz
 
 .PHONY: setup demo test test-fast lint golden pictures clean
 
-setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP) $(CHROMIUM_STAMP) $(FLUID_STAMP)
+setup: $(STAMP) $(LLVM_STAMP) $(BLENDER_STAMP) $(VALIDATOR_STAMP) $(CHROMIUM_STAMP) $(FLUID_STAMP) $(WEIGHTS)
 
 $(VENV)/bin/python:
 	python3 -m venv $(VENV)
@@ -27,10 +28,18 @@ $(LLVM_STAMP): | $(VENV)/bin/python
 	@bash .ci/ensure-llvm
 	touch $@
 
-# The transcription tests' audio: Groove MIDI performances through FluidSynth with Debian's GM soundfont.
+# FluidSynth and Debian's soundfonts: the transcription tests' audio (Groove MIDI performances through
+# fluid-soundfont-gm) and the other kits the transcriber is trained on.
 $(FLUID_STAMP): .ci/ensure-fluidsynth | $(VENV)/bin/python
 	@bash .ci/ensure-fluidsynth
 	touch $@
+
+# The transcriber's onset networks, trained here on drum parts the tool makes up, played through those
+# other soundfonts (about 5 minutes on 2 cores); made, never committed. A change to the network, its
+# features or its training trains them again.
+$(WEIGHTS): tools/train_transcriber.py tests/transcribe/groove.py mvrender/transcribe/network.py \
+		mvrender/transcribe/spectrum.py | $(STAMP) $(FLUID_STAMP)
+	$(PY) tools/train_transcriber.py --out $@
 
 # The studio's browser tests: Debian's Chromium (playwright drives it; it downloads no browser of its own).
 $(CHROMIUM_STAMP): .ci/ensure-chromium | $(VENV)/bin/python

@@ -1,20 +1,21 @@
 """Drum transcription measured on audio nobody here synthesised: every Groove MIDI Dataset performance of
 the corpus (tests/data/corpus/real_drums) through FluidSynth with fluid-soundfont-gm, alone and with the
 bass and chords of a Freedoom song under it (-6 dB), scored with mir_eval's onset F-measure (±50 ms) per
-class. Files the thresholds were chosen on (tests/transcribe/groove.py TUNED_ON) are marked and left out
-of the held-out totals.
+class. The files looked at closely while the transcriber was designed (tests/transcribe/groove.py
+TUNED_ON) are marked and left out of the held-out totals.
 
-    .venv/bin/python bench/transcribe.py [--seconds 90] [--files funk,gospel]
+    .venv/bin/python bench/transcribe.py [--seconds 90] [--files funk,gospel] [--weights other.npz]
 
 Prints one row per file and mix (F per class, the reference count in brackets; the beats' F-measure
 against the file's own tempo map, mir_eval ±70 ms, and the tempo found over the played one) and the
 pooled F (matches, references and estimates summed over the files) of the held-out files and of the
-tuned ones, with their mean beat F.
+tuned ones, with their mean beat F (over the files long enough to score: 6 s and more).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -25,13 +26,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from mvrender.transcribe import transcribe_file  # noqa: E402
+from mvrender.transcribe.network import WEIGHTS_ENV  # noqa: E402
 from tests.transcribe.groove import (  # noqa: E402
     ACCOMPANIMENTS,
     CLASSES,
     CORPUS,
     SPLITS,
     TUNED_ON,
-    class_of,
+    by_class,
     groove_clip,
     have_fluidsynth,
     reference_beats,
@@ -66,7 +68,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=90.0, help="the first N seconds of each file (0: whole)")
     ap.add_argument("--files", default="", help="comma-separated parts of file names (default: all)")
+    ap.add_argument("--weights", type=Path, help="the transcriber's weights file (default: the package's)")
     args = ap.parse_args()
+    if args.weights:
+        os.environ[WEIGHTS_ENV] = str(args.weights)
     if not have_fluidsynth():
         print("needs fluidsynth and fluid-soundfont-gm: bash .ci/ensure-fluidsynth", file=sys.stderr)
         return 2
@@ -88,8 +93,7 @@ def main() -> int:
                 t0 = time.perf_counter()
                 part = transcribe_file(wav, Path(tmp) / "out.mid", quiet=True)
                 dt = time.perf_counter() - t0
-                est = {c: part.times_s[[class_of(n) == c for n in part.notes]] for c in CLASSES}
-                s = score(clip.reference, est)
+                s = score(clip.reference, by_class(part))
                 tag = "tuned" if name in TUNED_ON else "held out"
                 table[(tag, acc is not None)].append(counts(s))
                 label = name.removeprefix("gmd_").removesuffix(".mid")
@@ -108,7 +112,7 @@ def main() -> int:
             mix = "+accompaniment" if mixed else "drums"
             label = f"{tag} ({len(rows)} files)"
             print(f"{label:62s} {mix:14s} " + " ".join(f"{f[c]:12.3f}" for c in COLUMNS)
-                  + f"  {np.mean(beats[(tag, mixed)]):11.3f}")
+                  + f"  {np.nanmean(beats[(tag, mixed)]):11.3f}")
     return 0
 
 

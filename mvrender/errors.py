@@ -36,6 +36,10 @@ class AudioError(MvrenderError):
     """The audio file cannot be decoded."""
 
 
+class ModelError(MvrenderError):
+    """A trained model a command needs (the transcriber's weights) is missing or unreadable."""
+
+
 class SceneError(MvrenderError):
     """A scene file or a mesh file named by a kit is missing or invalid."""
 

@@ -1,17 +1,19 @@
-"""Train the transcriber's onset network (mvrender/transcribe/network.npz) on drum parts made up here, played
+"""Train the transcriber's onset networks (mvrender/transcribe/network.npz) on drum parts made up here, played
 by FluidSynth through soundfonts other than the one the tests and the benchmark use (fluid-soundfont-gm is
-never heard in training): TimGM6mb, the Csound GM bank and the two AVL drum kits (Debian's
-timgm6mb-soundfont, csound-soundfont and avldrums.lv2-soundfont). Half the clips have the non-drum parts
-of two Freedoom songs under them (d_dm09 and d_e4m3, transposed and with their programs shuffled; never
-the two songs the tests and the benchmark mix in), at -14 to 0 dB.
+never heard in training): TimGM6mb, the Csound GM bank, the two AVL drum kits and an OPL3 FM bank
+(Debian's timgm6mb-soundfont, csound-soundfont, avldrums.lv2-soundfont and opl3-soundfont), and
+mvrender's own synthesiser. Half the clips have the non-drum parts of two Freedoom songs under them
+(d_dm09 and d_e4m3, transposed and with their programs shuffled; never the two songs the tests and the
+benchmark mix in), at -14 to 0 dB.
 
-    apt-get install fluidsynth timgm6mb-soundfont csound-soundfont avldrums.lv2-soundfont
-    .venv/bin/python tools/train_transcriber.py [--out mvrender/transcribe/network.npz]   # ~40 min, 2 cores
+    bash .ci/ensure-fluidsynth                              # fluidsynth and the soundfonts
+    .venv/bin/python tools/train_transcriber.py [--out F] [--scale 1] [--cache DIR]
 
-It trains one network per recipe (RECIPES: the soundfonts as they are; and with an FM kit and
-mvrender's own synthesiser added and the drums retuned) and ships them as one ensemble. The last tenth
-of each recipe's clips is held out: the pick level of each class is the one with the best F-measure
-(±50 ms) there, for each member and for the ensemble, and the script prints the held-out F per class.
+`make setup` runs it (about 7 minutes on 2 cores): the weights are made, never committed. It makes the
+clips of every recipe (RECIPES; the last tenth of each held out), trains MEMBERS networks on all the
+training clips, each from its own seed, and ships them as one ensemble whose pick level per class is
+the one with the best F-measure (±50 ms) on the held-out clips; it prints those F-measures.
+``--scale N`` makes N times the clips (and takes about N times as long).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from pathlib import Path
 
 import mido
 import numpy as np
+from mir_eval.util import match_events
+from tqdm import tqdm
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -49,26 +53,24 @@ SYNTH_VOICES = {35: "BASS", 36: "BASS", 37: "SIDESTICK", 38: "SNARE", 40: "SNARE
 SPEED = (0.8, 1.25)      # the drums are played this much faster or slower (tuning and size of the kit)
 CLIP_S = 30.0
 POSITIVE_WEIGHT, WEIGHT_DECAY = 5.0, 1e-5
-CACHE = Path(tempfile.gettempdir()) / "mvrender-train-transcriber"
+QUIET_EVERY = 3    # an epoch reads every frame near an onset and one in 3 of the rest, weighted 3x
 
 
 @dataclass(frozen=True)
 class Recipe:
-    """How one member of the shipped ensemble is trained: which drum sources (rows of DRUM_FONTS), how
-    often the drums are played faster or slower (SPEED), how many clips (the last tenth held out) and
-    epochs. Each recipe's clips and trained member are cached under CACHE/<name>. (Two third recipes made
-    the ensemble no better on the benchmark's held-out files: more accompaniment and ghost notes; each
-    kind of drum played alone through its own random EQ and level, then mixed.)"""
+    """A set of training clips: which drum sources (rows of DRUM_FONTS), how often the drums are played
+    faster or slower (SPEED), how many clips (the last tenth held out). With --cache, its clips are kept
+    under <cache>/<name> (clip k is the same clip in any size of the set)."""
 
     name: str
     fonts: tuple[int, ...]
     speed_p: float
     clips: int
-    epochs: int
 
 
-RECIPES = (Recipe("plain", (0, 1, 2, 3), 0.0, 480, 14),     # the soundfonts as they are
-           Recipe("varied", (0, 1, 2, 3, 4, 5), 0.7, 520, 14))   # + FM and synthesised kits, retuned
+RECIPES = (Recipe("plain", (0, 1, 2, 3), 0.0, 180),           # the soundfonts as they are
+           Recipe("varied", (0, 1, 2, 3, 4, 5), 0.7, 180))     # + FM and synthesised kits, the drums retuned
+MEMBERS, EPOCHS = 2, 8     # the ensemble's networks, each trained on all the clips from its own seed
 
 
 def made_up_part(rng: np.random.Generator, duration_s: float) -> np.ndarray:
@@ -81,7 +83,7 @@ def made_up_part(rng: np.random.Generator, duration_s: float) -> np.ndarray:
         sub = int(rng.choice([4, 3, 2], p=[0.55, 0.25, 0.2]))
         step = 60.0 / bpm / sub
         n_bars = int(rng.integers(2, 6))
-        keeper = rng.choice([42, 51, 46, 44, 0], p=[0.55, 0.2, 0.07, 0.06, 0.12])
+        keeper = rng.choice([42, 51, 46, 44, 0], p=[0.45, 0.3, 0.07, 0.06, 0.12])
         keep_every = int(rng.choice([1, 2] if sub != 2 else [1]))
         p_kick = rng.uniform(0.05, 0.5, size=4 * sub)
         p_kick[0] = rng.uniform(0.7, 1.0)
@@ -130,14 +132,6 @@ def made_up_part(rng: np.random.Generator, duration_s: float) -> np.ndarray:
     return out[np.argsort(out[:, 0], kind="stable")]
 
 
-def _drums_smf(part: np.ndarray, channel: int, path: Path) -> Path:
-    msgs = []
-    for t, note, vel in part:
-        msgs.append((t, mido.Message("note_on", channel=channel, note=int(note), velocity=int(vel))))
-        msgs.append((t + 0.1, mido.Message("note_off", channel=channel, note=int(note), velocity=0)))
-    return groove._smf(msgs, path)
-
-
 def _drums(part: np.ndarray, font: str, channel: int, folder: Path, reverb: bool) -> np.ndarray:
     """The part played by ``font`` on ``channel`` (mono), or by mvrender's synthesiser (channel -1)."""
     if channel < 0:
@@ -146,21 +140,21 @@ def _drums(part: np.ndarray, font: str, channel: int, folder: Path, reverb: bool
         voices = [SYNTH_VOICES[int(n)] for n in part[:, 1]]
         sound = synthesize(part[:, 0], voices, part[:, 2] / 127.0, CLIP_S + 1.0)
         return sound.mean(axis=1).astype(np.float64)
-    smf = _drums_smf(part, channel, folder / "d.mid")
-    return groove._fluidsynth(smf, folder / "d.wav", SF2 / font, reverb)
+    smf = groove.drum_smf(part, folder / "d.mid", channel)
+    return groove.fluidsynth(smf, folder / "d.wav", SF2 / font, reverb)
 
 
 def _fitted(x: np.ndarray, speed: float, n: int) -> np.ndarray:
     """``x`` played ``speed`` times as fast (linear interpolation), cut or padded to ``n`` samples."""
     if speed != 1.0:
         x = np.interp(np.arange(0.0, x.size - 1, speed), np.arange(x.size), x)
-    return groove._fit(x, n)
+    return groove.fit(x, n)
 
 
 def _shuffled_accompaniment(rng, folder: Path) -> Path:
     """A random 30 s of a training song's non-drum parts, transposed, with random programs."""
     song = str(rng.choice(ACC_SONGS))
-    mid = groove._accompaniment_smf(song, float(rng.uniform(0, 90)), CLIP_S, folder / "acc0.mid")
+    mid = groove.accompaniment_smf(song, float(rng.uniform(0, 90)), CLIP_S, folder / "acc0.mid")
     shift, programs = int(rng.integers(-5, 6)), rng.integers(0, 104, size=16)
     f = mido.MidiFile(mid)
     for msg in f.tracks[0]:
@@ -172,11 +166,12 @@ def _shuffled_accompaniment(rng, folder: Path) -> Path:
     return folder / "acc.mid"
 
 
-def make_clip(job: tuple[Recipe, int]) -> Path:
-    """CACHE/<recipe>/clip_<seed>.npz: features x (T, D) float16 and labels y (T, C) uint8 (2 at an
-    onset's frame, 1 beside it) of one made-up clip."""
-    recipe, seed = job
-    out = CACHE / recipe.name / f"clip_{seed:04d}.npz"
+def make_clip(job: tuple[Path, Recipe, int]) -> Path:
+    """<cache>/<recipe>/clip_<seed>.npz: features x (T, D) float16 and labels y (T, C) uint8 (2 at an
+    onset's frame, 1 beside it) of one made-up clip (the same clip for the same seed in any size of the
+    recipe)."""
+    cache, recipe, seed = job
+    out = cache / recipe.name / f"clip_{seed:04d}.npz"
     if out.exists():
         return out
     rng = np.random.default_rng(seed)
@@ -195,10 +190,9 @@ def make_clip(job: tuple[Recipe, int]) -> Path:
         mix = _fitted(_drums(part, font, channel, folder, reverb), speed, n)
         part[:, 0] /= speed
         if rng.random() < 0.5:
-            acc = groove._fit(groove._fluidsynth(_shuffled_accompaniment(rng, folder), folder / "a.wav",
-                                                 SF2 / str(rng.choice(ACC_FONTS)), reverb), n)
-            db = rng.uniform(-14, 0)
-            mix = mix + 10 ** (db / 20) * groove._rms(mix) / max(groove._rms(acc), 1e-9) * acc
+            acc = groove.fit(groove.fluidsynth(_shuffled_accompaniment(rng, folder), folder / "a.wav",
+                                               SF2 / str(rng.choice(ACC_FONTS)), reverb), n)
+            mix = groove.mix_under(mix, acc, rng.uniform(-14, 0))
     mix = mix * rng.uniform(0.2, 1.0) / max(float(np.abs(mix).max()), 1e-9)
     bands = BandSpectrogram.of(mix.astype(np.float32), groove.SAMPLE_RATE)
     tilt = np.exp(np.cumsum(rng.normal(0, 0.04, bands.v.shape[0])))[:, None]   # a random EQ
@@ -215,14 +209,19 @@ def make_clip(job: tuple[Recipe, int]) -> Path:
     return out
 
 
+def _clip(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A clip's features x (T, D) float32 and labels y (T, C) uint8."""
+    with np.load(path) as z:
+        return z["x"].astype(np.float32), z["y"]
+
+
 def load(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """x (T, D) float32, y (T, C) uint8 of the clips one after another with zero gaps between them
     (so no window reads two clips), and the frame indices that are clips' frames."""
     gap = int(max(-nw.CONTEXT[0], nw.CONTEXT[-1]))
     xs, ys, idx, at = [], [], [], gap
     for p in paths:
-        with np.load(p) as z:
-            x, y = z["x"].astype(np.float32), z["y"]
+        x, y = _clip(p)
         xs += [np.zeros((gap, x.shape[1]), np.float32), x]
         ys += [np.zeros((gap, y.shape[1]), np.uint8), y]
         idx.append(np.arange(at, at + len(x)))
@@ -248,9 +247,11 @@ class Trainer:
         self.v = {n: np.zeros_like(v) for n, v in self.p.items()}
         self.t = 0
 
-    def gradients(self, xw: np.ndarray, target: np.ndarray) -> tuple[float, dict[str, np.ndarray]]:
+    def gradients(self, xw: np.ndarray, target: np.ndarray,
+                  w: np.ndarray | None = None) -> tuple[float, dict[str, np.ndarray]]:
         """The loss over windows ``xw`` (n, len(CONTEXT), D) standardised against ``target`` (n, C) in
-        0..1 (onsets' frames weighted POSITIVE_WEIGHT x) and its gradient by each weight."""
+        0..1 (onsets' frames weighted POSITIVE_WEIGHT x, each window ``w`` (n,) x more) and its gradient
+        by each weight."""
         p, n = self.p, len(xw)
         flat = xw.reshape(-1, xw.shape[2])
         a1 = flat @ p["w1"] + p["b1"]
@@ -258,7 +259,9 @@ class Trainer:
         a2 = z1 @ p["w2"] + p["b2"]
         z2 = np.maximum(a2, 0.0)
         out = 1.0 / (1.0 + np.exp(-(z2 @ p["w3"] + p["b3"])))
-        weight = 1.0 + (POSITIVE_WEIGHT - 1.0) * (target > 0)
+        weight = np.where(target > 0, np.float32(POSITIVE_WEIGHT), np.float32(1.0))   # float32 throughout
+        if w is not None:
+            weight = weight * w[:, None]
         eps = 1e-7
         loss = float(-(weight * (target * np.log(out + eps) + (1 - target) * np.log(1 - out + eps))).sum()
                      / out.size)
@@ -270,9 +273,9 @@ class Trainer:
         grads["w1"], grads["b1"] = flat.T @ g1, g1.sum(axis=0)
         return loss, grads
 
-    def step(self, xw: np.ndarray, target: np.ndarray, lr: float) -> float:
+    def step(self, xw: np.ndarray, target: np.ndarray, lr: float, w: np.ndarray | None = None) -> float:
         """One Adam step (with a little weight decay) on a batch; returns its loss."""
-        loss, grads = self.gradients(xw, target)
+        loss, grads = self.gradients(xw, target, w)
         self.t += 1
         for k, g in grads.items():
             g = g.astype(np.float32) + (WEIGHT_DECAY * self.p[k] if k.startswith("w") else 0.0)
@@ -282,25 +285,32 @@ class Trainer:
             self.p[k] -= lr * mh / (np.sqrt(vh) + 1e-8)
         return loss
 
-    def network(self, thresholds: np.ndarray) -> nw.Network:
-        return nw.Network(mean=self.mean, std=self.std, thresholds=np.asarray(thresholds, np.float32),
-                          **self.p)
+    def network(self) -> nw.Network:
+        return nw.Network(mean=self.mean, std=self.std, **self.p)
 
 
-def train(x, y, idx, epochs: int, batch: int = 512) -> Trainer:
-    tr = Trainer(x[idx])
+def train(x, y, idx, epochs: int, seed: int = 0, batch: int = 512) -> Trainer:
+    tr = Trainer(x[idx], seed=seed)
     xs = ((x - tr.mean) / tr.std).astype(np.float32)
-    xs[np.all(x == 0, axis=1)] = 0.0
+    gaps = np.ones(len(x), dtype=bool)
+    gaps[idx] = False
+    xs[gaps] = 0.0      # past a clip's ends, zeros after standardising: what Network.activations reads there
     target = np.where(y == 2, 1.0, np.where(y == 1, 0.5, 0.0)).astype(np.float32)
-    rng = np.random.default_rng(1)
-    n_steps = epochs * (len(idx) // batch)
+    rng = np.random.default_rng(seed + 1)
+    busy = (y > 0).any(axis=1)          # an onset of some class within a frame
+    loud, quiet = idx[busy[idx]], idx[~busy[idx]]
+    n_batches = (len(loud) + len(quiet) // QUIET_EVERY) // batch
+    n_steps = epochs * n_batches
     for e in range(epochs):
         t0, losses = time.perf_counter(), []
-        for b in np.array_split(rng.permutation(idx), len(idx) // batch):
+        pick = np.concatenate([loud, rng.choice(quiet, len(quiet) // QUIET_EVERY, replace=False)])
+        for b in np.array_split(rng.permutation(pick), n_batches):
             lr = 1e-3 * 0.5 * (1 + np.cos(np.pi * tr.t / n_steps))
-            losses.append(tr.step(xs[b[:, None] + nw.CONTEXT[None, :]], target[b], lr))
+            w = np.where(busy[b], np.float32(1.0), np.float32(QUIET_EVERY))
+            losses.append(tr.step(xs[b[:, None] + nw.CONTEXT[None, :]], target[b], lr, w))
         dt = time.perf_counter() - t0
-        print(f"epoch {e + 1}/{epochs}: loss {np.mean(losses):.4f} ({dt:.0f} s)", flush=True)
+        print(f"member {seed + 1}, epoch {e + 1}/{epochs}: loss {np.mean(losses):.4f} ({dt:.0f} s)",
+              flush=True)
     return tr
 
 
@@ -312,14 +322,13 @@ def held_out_thresholds(net, paths: list[Path]) -> np.ndarray:
     levels = np.round(np.arange(0.15, 0.85, 0.05), 2)
     counts = np.zeros((len(nw.CLASSES), len(levels), 3))     # matched, references, estimates
     for p in paths:
-        with np.load(p) as z:
-            x, y = z["x"].astype(np.float32), z["y"]
+        x, y = _clip(p)
         act = net.activations(x)
         for c in range(len(nw.CLASSES)):
             ref = np.flatnonzero(y[:, c] == 2)
             for j, lv in enumerate(levels):
                 est = peak_frames(act[:, c], lv)
-                counts[c, j] += (_matched(ref, est, 5), ref.size, est.size)
+                counts[c, j] += (len(match_events(ref, est, 5)), ref.size, est.size)   # ±50 ms
     best = []
     for c, (name, _) in enumerate(nw.CLASSES):
         m, n, e = counts[c].T
@@ -330,54 +339,47 @@ def held_out_thresholds(net, paths: list[Path]) -> np.ndarray:
     return np.asarray(best)
 
 
-def member(recipe: Recipe, pool) -> tuple[nw.Network, list[Path]]:
-    """The recipe's trained network (cached as CACHE/<name>/member.npz) and its held-out clips."""
-    t0 = time.perf_counter()
-    n_val = max(1, recipe.clips // 10)
-    cached = CACHE / recipe.name / "member.npz"
-    seeds = range(recipe.clips - n_val if cached.exists() else 0, recipe.clips)   # trained: the held-out
-    paths = pool.map(make_clip, [(recipe, i) for i in seeds], chunksize=4)
-    print(f"{recipe.name}: {len(paths)} clips in {time.perf_counter() - t0:.0f} s", flush=True)
-    if cached.exists():
-        return nw.Network.load(cached), paths[-n_val:]
-    x, y, idx = load(paths[:-n_val])
-    trainer = train(x, y, idx, recipe.epochs)
-    net = trainer.network(np.full(len(nw.CLASSES), 0.5))
-    net = trainer.network(held_out_thresholds(net, paths[-n_val:]))
-    net.save(cached)
-    return net, paths[-n_val:]
-
-
-def _matched(ref: np.ndarray, est: np.ndarray, window: int) -> int:
-    """Greedy one-to-one matches of frame lists within ``window`` frames."""
-    used, n = set(), 0
-    for r in ref:
-        near = [e for e in est[np.abs(est - r) <= window] if e not in used]
-        if near:
-            used.add(min(near, key=lambda e: abs(e - r)))
-            n += 1
-    return n
+def clips(recipe: Recipe, pool, cache: Path, scale: int = 1) -> tuple[list[Path], list[Path]]:
+    """(training clips, held-out clips: the last tenth) of ``recipe`` with ``scale`` times its clips,
+    made in ``pool`` (or found in ``cache``)."""
+    t0, n = time.perf_counter(), recipe.clips * scale
+    jobs = [(cache, recipe, i) for i in range(n)]
+    paths = list(tqdm(pool.imap(make_clip, jobs, chunksize=4), total=n, desc=f"{recipe.name} clips",
+                      unit="clip", mininterval=5.0))
+    print(f"{recipe.name}: {n} clips in {time.perf_counter() - t0:.0f} s", flush=True)
+    return paths[:n - n // 10], paths[n - n // 10:]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=nw.WEIGHTS)
+    ap.add_argument("--out", type=Path, default=nw.WEIGHTS, help="the weights file (default: %(default)s)")
+    ap.add_argument("--scale", type=int, default=1, help="this many times the clips (and the time)")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="keep the clips in this folder, for the next run (default: a temporary folder, "
+                         "deleted at the end)")
     args = ap.parse_args()
     missing = [f for f, c, _ in DRUM_FONTS if c >= 0 and not (SF2 / f).exists()]
     if missing:
-        print(f"needs the soundfonts {', '.join(missing)} in {SF2} (see the docstring)", file=sys.stderr)
+        print(f"needs the soundfonts {', '.join(missing)} in {SF2}: bash .ci/ensure-fluidsynth",
+              file=sys.stderr)
         return 2
-    members, held_out = [], []
-    with Pool(2) as pool:
-        for recipe in RECIPES:
-            net, val = member(recipe, pool)
-            members.append(net)
-            held_out += val
-    print(f"the ensemble of {len(members)}, on all {len(held_out)} held-out clips:")
-    ens = nw.Ensemble(members=tuple(members), thresholds=np.full(len(nw.CLASSES), 0.5))
-    ens = nw.Ensemble(members=ens.members, thresholds=held_out_thresholds(ens, held_out))
-    ens.save(args.out)
-    print(f"wrote {args.out} ({args.out.stat().st_size / 1e3:.0f} kB)")
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="mvrender-train-") as tmp:
+        cache, trained, held_out = args.cache or Path(tmp), [], []
+        with Pool(2) as pool:
+            for recipe in RECIPES:
+                t, h = clips(recipe, pool, cache, args.scale)
+                trained, held_out = trained + t, held_out + h
+        x, y, idx = load(trained)
+        members = tuple(train(x, y, idx, EPOCHS, seed=seed).network() for seed in range(MEMBERS))
+        print(f"the ensemble of {len(members)}, on the {len(held_out)} held-out clips:")
+        ens = nw.Ensemble(members=members, thresholds=np.full(len(nw.CLASSES), 0.5))
+        ens = nw.Ensemble(members=members, thresholds=held_out_thresholds(ens, held_out))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    part = args.out.with_name(args.out.name + ".part.npz")    # np.savez keeps a name ending in .npz
+    ens.save(part)
+    part.replace(args.out)
+    print(f"wrote {args.out} ({args.out.stat().st_size / 1e3:.0f} kB) in {time.perf_counter() - t0:.0f} s")
     return 0
 
 

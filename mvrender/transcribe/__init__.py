@@ -1,6 +1,6 @@
 """Drum transcription: audio → a General MIDI drum part with its tempo map (the paper's percussion
-recogniser, figure 1's front end). numpy and scipy only: a small onset network whose weights ship in the
-package (network.npz), nothing downloaded.
+recogniser, figure 1's front end). numpy and scipy only: a small onset network whose weights
+(network.npz) `make setup` trains into the package folder and a wheel carries; nothing downloaded.
 
     from mvrender.transcribe import transcribe_file
     part = transcribe_file(Path("song.wav"), Path("drums.mid"))

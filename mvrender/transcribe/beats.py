@@ -9,6 +9,9 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
+
+from mvrender.transcribe.hits import refined
 
 MIN_BPM, MAX_BPM = 60.0, 200.0
 PRIOR_BPM, PRIOR_OCTAVES = 120.0, 1.0     # the tempo prior: log-Gaussian around 120 bpm, σ one octave
@@ -21,8 +24,7 @@ def envelope(act: np.ndarray, weights: np.ndarray) -> np.ndarray:
     ``weights`` (C,) (kick and snare carry the beat; hi-hats and cymbals play between the beats as often
     as on them), its local mean (±0.5 s at 10 ms frames) removed, scaled to unit standard deviation."""
     env = np.asarray(weights, dtype=np.float64) @ np.asarray(act, dtype=np.float64)
-    k = np.ones(101) / 101
-    env = np.maximum(env - np.convolve(env, k, mode="same"), 0.0)
+    env = np.maximum(env - ndimage.uniform_filter1d(env, 101, mode="constant"), 0.0)
     return env / max(float(env.std()), 1e-12)
 
 
@@ -38,12 +40,7 @@ def tempo_period(env: np.ndarray, frame_s: float) -> float:
     bpm = 60.0 / (lags * frame_s)
     weight = np.exp(-0.5 * (np.log2(bpm / PRIOR_BPM) / PRIOR_OCTAVES) ** 2)
     score = ac[lags] * weight
-    i = int(np.argmax(score))
-    if 0 < i < len(lags) - 1:   # parabolic refinement
-        a, b, c = score[i - 1: i + 2]
-        den = a - 2 * b + c
-        return float(lags[i] + (0.5 * (a - c) / den if den < 0 else 0.0))
-    return float(lags[i])
+    return float(lags[0] + refined(score, int(np.argmax(score))))
 
 
 def track_beats(env: np.ndarray, frame_s: float) -> np.ndarray:

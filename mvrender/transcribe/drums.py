@@ -11,22 +11,24 @@ each drum class at every frame (network.py), 3. hits from the activations with t
 from __future__ import annotations
 
 import hashlib
+import math
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy import signal
 from tqdm import tqdm
 
 from mvrender.errors import AudioError
 from mvrender.transcribe import beats as beat_tracking
 from mvrender.transcribe import hits as hit_picking
 from mvrender.transcribe import smf
-from mvrender.transcribe.network import CLASSES, Ensemble, features
+from mvrender.transcribe.network import CLASSES, Ensemble, features, weights_digest
 from mvrender.transcribe.spectrum import HOP, SAMPLE_RATE, BandSpectrogram
 from mvrender.video.onsets import detect_onsets
 
-METHOD = "net-1"          # named in every transcription's MIDI file: a new method makes old caches stale
+METHOD = "net-2"          # named in every transcription's MIDI file: a new method makes old caches stale
 SILENCE_DBFS = -60.0      # audio whose peak is below this has nothing to transcribe
 # how much each class's onsets count when the beats are tracked (kick and snare carry the beat)
 BEAT_WEIGHTS = np.array([1.0 if name in ("kick", "snare") else 0.2 for name, _ in CLASSES])
@@ -54,25 +56,29 @@ class DrumPart:
 
 
 def transcribe(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress: tqdm | None = None) -> DrumPart:
-    """The drum part of ``samples`` (N,) float mono at ``sample_rate`` Hz (44.1 kHz expected).
+    """The drum part of ``samples`` (N,) float mono at ``sample_rate`` Hz (another rate than 44.1 kHz is
+    resampled to it first).
     ``progress`` is advanced by the frames of the spectrogram, then by the frames the network has read."""
     x = np.nan_to_num(np.asarray(samples, dtype=np.float32))
+    if int(sample_rate) != SAMPLE_RATE:     # the bands and the network are made for 44.1 kHz
+        g = math.gcd(SAMPLE_RATE, int(sample_rate))
+        x = signal.resample_poly(x, SAMPLE_RATE // g, int(sample_rate) // g).astype(np.float32)
     step = progress.update if progress is not None else None
-    bands = BandSpectrogram.of(x, sample_rate, progress=step)
+    bands = BandSpectrogram.of(x, SAMPLE_RATE, progress=step)
     frame_s = bands.hop / bands.sample_rate
     net = Ensemble.load()
     act = net.activations(features(bands.v, bands.raw), progress=step)
     hits = hit_picking.pick_hits(act, net.thresholds)
-    notes = hit_picking.notes(hits, bands.raw)
-    vel = hit_picking.velocities(hits, bands.raw)
-    times = snap(np.maximum(hits[:, 0], 0.0) * frame_s, detect_onsets(x, int(sample_rate)))
+    rise = hit_picking.flux(bands.raw, hits[:, 0])
+    notes, vel = hit_picking.notes(hits, rise), hit_picking.velocities(hits, rise)
+    times = snap(hits[:, 0] * frame_s, detect_onsets(x, SAMPLE_RATE))
     order = np.argsort(times, kind="stable")          # snapping may swap two hits a few ms apart
     times, notes, vel = times[order], notes[order], vel[order]
     beats = beat_tracking.track_beats(beat_tracking.envelope(act.T, BEAT_WEIGHTS), frame_s)
     beats = beats[beats > 0.0]
     phase = beat_tracking.bar_phase(beats, times[notes == CLASSES[0][1][0]])
     return DrumPart(times_s=times, notes=notes, velocities=vel, beats=beats, phase=phase,
-                    duration_s=x.size / float(sample_rate))
+                    duration_s=x.size / float(SAMPLE_RATE))
 
 
 def snap(times: np.ndarray, onsets: np.ndarray, before_s: float = SNAP_BEFORE_S,
@@ -102,8 +108,9 @@ def audio_digest(path: Path) -> str:
 
 
 def source_text(path: Path) -> str:
-    """What a transcription of ``path`` records as its source: the method and the audio's sha256."""
-    return f"{METHOD} of {Path(path).name} sha256 {audio_digest(path)}"
+    """What a transcription of ``path`` records as its source: the method, the first 12 hex digits of
+    its weights' sha256 (retrained weights make old transcriptions stale too) and the audio's sha256."""
+    return f"{METHOD} {weights_digest()[:12]} of {Path(path).name} sha256 {audio_digest(path)}"
 
 
 def transcribe_file(audio: Path, output: Path, quiet: bool = False) -> DrumPart:

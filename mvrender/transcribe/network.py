@@ -10,20 +10,27 @@ Layer 1 maps each frame's bands to F_HIDDEN features (the same weights for every
 those over the CONTEXT frames around the frame; layer 3 gives one sigmoid per class. The package ships
 an ensemble of such networks (their activations averaged) with one pick level per class (network.npz,
 about 0.5 MB), trained by tools/train_transcriber.py on drum parts it makes up, played through other
-soundfonts than the one the tests and benchmark use; nothing is downloaded.
+soundfonts than the one the tests and benchmark use; nothing is downloaded. The weights are made, not
+kept in the repository: `make setup` trains them into WEIGHTS, and a wheel built from the checkout
+carries them there.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import zipfile
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from mvrender.errors import ModelError
 from mvrender.resources import package_root
 
-WEIGHTS = package_root() / "transcribe" / "network.npz"
+WEIGHTS = package_root() / "transcribe" / "network.npz"    # trained by `make setup`; a wheel carries it
+WEIGHTS_ENV = "MVRENDER_TRANSCRIBER_WEIGHTS"                # another weights file, when set
 # What the network tells apart, with the GM notes each class stands for (the first is the one written).
 CLASSES: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("kick", (36, 35)),
@@ -40,6 +47,32 @@ GM_NAMES = {36: "kick", 38: "snare", 42: "closed hi-hat", 44: "hi-hat pedal", 46
 CONTEXT = np.arange(-4, 7)        # frames read around each frame (the sound of a hit grows after its start)
 F_HIDDEN, HIDDEN = 48, 256
 LOG_GAIN = 1000.0                 # log1p(LOG_GAIN * magnitude / the song's loud frame)
+
+
+def weights_path() -> Path:
+    """The weights file the transcriber loads: $MVRENDER_TRANSCRIBER_WEIGHTS when set, else WEIGHTS."""
+    explicit = os.environ.get(WEIGHTS_ENV)
+    return Path(explicit).expanduser() if explicit else WEIGHTS
+
+
+@cache
+def _digest(path: Path, mtime_ns: int) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def weights_digest(path: Path | None = None) -> str:
+    """sha256 (hex) of the weights file ``path`` (default: weights_path()); ModelError naming it when
+    there is none (the error says how to train it)."""
+    path = _existing(path or weights_path())
+    return _digest(path, path.stat().st_mtime_ns)
+
+
+def _existing(path: Path) -> Path:
+    if not path.is_file():
+        raise ModelError("the transcriber's weights are missing: `make setup` in a checkout trains them "
+                         f"(tools/train_transcriber.py, about 5 min), or set {WEIGHTS_ENV} to a weights "
+                         "file", path=str(path))
+    return path
 
 
 def class_of_note(note: int) -> int:
@@ -67,8 +100,7 @@ def padded(x: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Network:
     """Weights: mean, std (D,) feature standardisation; w1 (D, F_HIDDEN), b1; w2 (len(CONTEXT) *
-    F_HIDDEN, HIDDEN), b2; w3 (HIDDEN, C), b3; thresholds (C,) the pick level of each class (this network
-    alone)."""
+    F_HIDDEN, HIDDEN), b2; w3 (HIDDEN, C), b3."""
 
     mean: np.ndarray
     std: np.ndarray
@@ -78,17 +110,6 @@ class Network:
     b2: np.ndarray
     w3: np.ndarray
     b3: np.ndarray
-    thresholds: np.ndarray
-
-    @classmethod
-    @lru_cache(maxsize=1)
-    def load(cls, path: Path = WEIGHTS) -> "Network":
-        with np.load(path) as z:
-            return cls(**{k: z[k].astype(np.float32) for k in cls.__dataclass_fields__})
-
-    def save(self, path: Path) -> None:
-        np.savez_compressed(path, **{k: np.asarray(getattr(self, k), np.float16 if k.startswith("w")
-                                                   else np.float32) for k in self.__dataclass_fields__})
 
     def activations(self, x: np.ndarray, chunk: int = 4096, progress=None) -> np.ndarray:
         """(T, C) float32 onset probabilities of features ``x`` (T, D); ``progress(n)`` is told of every
@@ -113,15 +134,27 @@ class Ensemble:
     thresholds: np.ndarray
 
     @classmethod
-    @lru_cache(maxsize=1)
-    def load(cls, path: Path = WEIGHTS) -> "Ensemble":
-        """From a file of ``thresholds`` and each member's fields as ``<i>.<field>``."""
+    def load(cls, path: Path | None = None) -> "Ensemble":
+        """From a file of ``thresholds`` and each member's fields as ``<i>.<field>`` (default:
+        weights_path()); ModelError naming the file when there is none or it cannot be read."""
+        path = _existing(Path(path) if path else weights_path())
+        return _ensemble(path, path.stat().st_mtime_ns)
+
+    @staticmethod
+    def _read(path: Path) -> "Ensemble":
         fields = Network.__dataclass_fields__
-        with np.load(path) as z:
-            n = len({k.split(".")[0] for k in z.files if "." in k})
-            members = tuple(Network(**{k: z[f"{i}.{k}"].astype(np.float32) for k in fields})
-                            for i in range(n))
-            return cls(members=members, thresholds=z["thresholds"].astype(np.float32))
+        try:
+            with np.load(path) as z:
+                n = len({k.split(".")[0] for k in z.files if "." in k})
+                members = tuple(Network(**{k: z[f"{i}.{k}"].astype(np.float32) for k in fields})
+                                for i in range(n))
+                ens = Ensemble(members=members, thresholds=z["thresholds"].astype(np.float32))
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            raise ModelError(f"cannot be read as the transcriber's weights ({exc}): `make setup` trains "
+                             "them again", path=str(path)) from None
+        if not members:
+            raise ModelError("holds no network: `make setup` trains the transcriber again", path=str(path))
+        return ens
 
     def save(self, path: Path) -> None:
         arrays = {f"{i}.{k}": np.asarray(getattr(m, k), np.float16 if k.startswith("w") else np.float32)
@@ -136,3 +169,9 @@ class Ensemble:
             last = i == len(self.members) - 1
             out += m.activations(x, progress=progress if last else None)
         return out / len(self.members)
+
+
+@lru_cache(maxsize=2)
+def _ensemble(path: Path, mtime_ns: int) -> Ensemble:
+    """Ensemble._read, once per file as it is (a retrained file is read again)."""
+    return Ensemble._read(path)

@@ -2,7 +2,7 @@
 removed (median-filter HPSS, Fitzgerald 2010), so that bass and chords weigh less than the drums.
 
     bands = BandSpectrogram.of(samples, sample_rate)     # bands.v : (n_bands, n_frames) magnitude
-    bands.time(k)                                        # seconds of frame k
+    bands.frame(t)                                       # the frame of t seconds
 
 Frame k is centred on sample ``k * HOP`` (10 ms hops at 44.1 kHz).
 """
@@ -22,6 +22,7 @@ F_MIN, F_MAX = 30.0, 16000.0
 HPSS_MAX_HZ = 8000.0      # above this everything counts as percussive (chords and bass hardly reach it)
 HPSS_FRAMES = 17          # the harmonic median runs over 170 ms of one bin
 HPSS_BINS = 17            # the percussive median over 365 Hz of one frame
+HPSS_STRIDE = 2           # both read every second frame or bin of their span (9 of 17: 3x faster)
 CHUNK = 3000              # frames per STFT chunk (30 s): bounded memory on long songs
 
 
@@ -52,14 +53,19 @@ def _stft_mag(x: np.ndarray, a: int, b: int) -> np.ndarray:
     return np.abs(np.fft.rfft(frames * win, axis=1)).T.astype(np.float32)
 
 
+def _taps(span: int) -> np.ndarray:
+    """(span,) bool: every HPSS_STRIDE-th of ``span`` neighbours, the centre among them."""
+    return np.arange(span) % HPSS_STRIDE == (span // 2) % HPSS_STRIDE
+
+
 def percussive(mag: np.ndarray, n_bins: int) -> np.ndarray:
     """The percussive part of a magnitude spectrogram (n_all_bins, T): a soft Wiener mask P²/(P² + H²)
-    on its first ``n_bins`` bins, P and H the medians across bins and across frames; the bins above are
-    kept whole."""
+    on its first ``n_bins`` bins, P and H the medians across bins and across frames (every second one of
+    the span); the bins above are kept whole."""
     out = mag.copy()
     mag = mag[:n_bins]
-    harm = ndimage.median_filter(mag, size=(1, HPSS_FRAMES), mode="nearest")
-    perc = ndimage.median_filter(mag, size=(HPSS_BINS, 1), mode="nearest")
+    harm = ndimage.median_filter(mag, footprint=_taps(HPSS_FRAMES)[None, :], mode="nearest")
+    perc = ndimage.median_filter(mag, footprint=_taps(HPSS_BINS)[:, None], mode="nearest")
     p2, h2 = perc * perc, harm * harm
     out[:n_bins] = mag * (p2 / (p2 + h2 + 1e-12))
     return out
@@ -68,7 +74,8 @@ def percussive(mag: np.ndarray, n_bins: int) -> np.ndarray:
 @dataclass(frozen=True)
 class BandSpectrogram:
     """v : (n_bands, n_frames) float32 band magnitudes of the percussive part; raw : the same of the whole
-    sound (for loudness and hi-hat decay); sample_rate, hop in samples."""
+    sound (the network reads both; the hits' loudness and the toms' pitch come from raw); sample_rate,
+    hop in samples."""
 
     v: np.ndarray
     raw: np.ndarray
@@ -76,10 +83,9 @@ class BandSpectrogram:
     hop: int = HOP
 
     @classmethod
-    def of(cls, samples: np.ndarray, sample_rate: int = SAMPLE_RATE, harmonic: bool = True,
-           progress=None) -> "BandSpectrogram":
-        """``samples`` (N,) float mono at ``sample_rate`` (44.1 kHz expected). ``harmonic=False`` keeps
-        the harmonic part (drums alone need no HPSS). ``progress(n)`` is told of every n frames done."""
+    def of(cls, samples: np.ndarray, sample_rate: int = SAMPLE_RATE, progress=None) -> "BandSpectrogram":
+        """``samples`` (N,) float mono at ``sample_rate`` (44.1 kHz expected: the network's bands).
+        ``progress(n)`` is told of every n frames done."""
         x = np.asarray(samples, dtype=np.float32)
         n_frames = 1 + x.size // HOP
         pad = np.concatenate([np.zeros(N_FFT // 2, np.float32), x, np.zeros(N_FFT, np.float32)])
@@ -93,19 +99,10 @@ class BandSpectrogram:
             lo, hi = max(0, a - margin), min(n_frames, b + margin)
             mag = _stft_mag(pad, lo, hi)
             raw[:, a:b] = (fb.T @ mag)[:, a - lo: b - lo]
-            perc = percussive(mag, n_hpss) if harmonic else mag
-            v[:, a:b] = (fb.T @ perc)[:, a - lo: b - lo]
+            v[:, a:b] = (fb.T @ percussive(mag, n_hpss))[:, a - lo: b - lo]
             if progress is not None:
                 progress(b - a)
         return cls(v=v, raw=raw, sample_rate=int(sample_rate))
-
-    @property
-    def n_frames(self) -> int:
-        return self.v.shape[1]
-
-    def time(self, frame) -> np.ndarray:
-        """Seconds of frame index (or indices) ``frame``."""
-        return np.asarray(frame, dtype=np.float64) * self.hop / self.sample_rate
 
     def frame(self, time_s) -> np.ndarray:
         return np.round(np.asarray(time_s, dtype=np.float64) * self.sample_rate / self.hop).astype(int)

@@ -16,6 +16,7 @@ import shutil
 import subprocess
 import wave
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import mido
@@ -37,15 +38,21 @@ SPLITS = {  # the Groove MIDI Dataset's own split of each file (MANIFEST.tsv)
     "gmd_drummer5_session2_4_reggae_141_beat_4-4.mid": "test",
     "gmd_drummer1_session2_142_gospel_120_beat_4-4.mid": "validation",
 }
-# The files the transcriber's thresholds were chosen on; every other file is held out.
+# The files looked at closely while the transcriber was designed (the bench's "tuned" rows); the network
+# never trained on them and its pick levels were not chosen on them. Every other file is held out.
 TUNED_ON = ("gmd_drummer1_session1_1_funk_80_beat_4-4.mid", "gmd_drummer1_session2_32_punk_140_beat_4-4.mid",
             "gmd_drummer3_session2_26_hiphop_92_beat_4-4.mid",
-            "gmd_drummer1_session2_111_rock-prog_110_beat_5-4.mid")  # the toms' and the ride's thresholds
+            "gmd_drummer1_session2_111_rock-prog_110_beat_5-4.mid")
 ACCOMPANIMENTS = ("freedoom_d_read_m.mid", "freedoom_d_dm24.mid")
 
 
 def class_of(note: int) -> str:
     return CLASS_OF_NOTE.get(int(note), "other")
+
+
+def by_class(part) -> dict[str, np.ndarray]:
+    """A transcription's (a DrumPart's) hit times per class of CLASSES."""
+    return {c: part.times_s[[class_of(n) == c for n in part.notes]] for c in CLASSES}
 
 
 def have_fluidsynth() -> bool:
@@ -124,12 +131,14 @@ def score_beats(reference: np.ndarray, estimate: np.ndarray) -> tuple[float, flo
     import mir_eval
 
     ref, est = mir_eval.beat.trim_beats(reference), mir_eval.beat.trim_beats(np.asarray(estimate, float))
-    if ref.size < 2 or est.size < 2:
+    if ref.size < 2:
+        return float("nan"), float("nan")      # too short to score (under about 6 s)
+    if est.size < 2:
         return 0.0, float("nan")
     return float(mir_eval.beat.f_measure(ref, est)), float(np.median(np.diff(ref)) / np.median(np.diff(est)))
 
 
-def _smf(messages: list[tuple[float, mido.Message]], path: Path) -> Path:
+def write_smf(messages: list[tuple[float, mido.Message]], path: Path) -> Path:
     """A type-0 file at 120 bpm, 480 PPQ (960 ticks a second) holding ``messages`` at their seconds."""
     mid = mido.MidiFile(type=0, ticks_per_beat=480)
     tr = mido.MidiTrack([mido.MetaMessage("set_tempo", tempo=500000, time=0)])
@@ -143,20 +152,27 @@ def _smf(messages: list[tuple[float, mido.Message]], path: Path) -> Path:
     return path
 
 
-def _drum_smf(clip: Clip, path: Path) -> Path:
+def drum_smf(notes: np.ndarray, path: Path, channel: int = 9) -> Path:
+    """A file of drum ``notes`` (N, 3) rows (time_s, note, velocity) on ``channel``, each 100 ms long."""
     msgs = []
-    for t, note, vel in clip.notes:
-        msgs.append((t, mido.Message("note_on", channel=9, note=int(note), velocity=int(vel))))
-        msgs.append((t + 0.1, mido.Message("note_off", channel=9, note=int(note), velocity=0)))
-    return _smf(msgs, path)
+    for t, note, vel in notes:
+        msgs.append((t, mido.Message("note_on", channel=channel, note=int(note), velocity=int(vel))))
+        msgs.append((t + 0.1, mido.Message("note_off", channel=channel, note=int(note), velocity=0)))
+    return write_smf(msgs, path)
 
 
-def _accompaniment_smf(song: str, start_s: float, duration_s: float, path: Path) -> Path:
+@lru_cache(maxsize=8)
+def _song(song: str) -> tuple[tuple[float, mido.Message], ...]:
+    """_absolute() of ``full_songs/<song>``, parsed once (the messages are only read)."""
+    return tuple(_absolute(mido.MidiFile(CORPUS / "full_songs" / song)))
+
+
+def accompaniment_smf(song: str, start_s: float, duration_s: float, path: Path) -> Path:
     """Every channel but the drums of ``full_songs/<song>`` from ``start_s`` for ``duration_s``: the
     programs and controllers set before the stretch at its start, notes still sounding at its end stopped."""
     state: dict[tuple, mido.Message] = {}
     msgs, sounding = [], set()
-    for t, m in _absolute(mido.MidiFile(CORPUS / "full_songs" / song)):
+    for t, m in _song(song):
         if getattr(m, "channel", 9) == 9 or t >= start_s + duration_s:
             continue
         if t < start_s:
@@ -170,10 +186,10 @@ def _accompaniment_smf(song: str, start_s: float, duration_s: float, path: Path)
             sounding.discard((m.channel, m.note))
     head = [(0.0, m) for m in state.values()]
     tail = [(duration_s, mido.Message("note_off", channel=c, note=n)) for c, n in sounding]
-    return _smf(head + msgs + tail, path)
+    return write_smf(head + msgs + tail, path)
 
 
-def _fluidsynth(mid: Path, wav: Path, soundfont: Path = SOUNDFONT, reverb: bool = True) -> np.ndarray:
+def fluidsynth(mid: Path, wav: Path, soundfont: Path = SOUNDFONT, reverb: bool = True) -> np.ndarray:
     """FluidSynth's render of ``mid`` with ``soundfont`` (fluid-soundfont-gm; its default chorus, and its
     default reverb unless ``reverb`` is False), mono."""
     subprocess.run(["fluidsynth", "-ni", "-q", "-g", "0.6", "-r", str(SAMPLE_RATE), "-R", str(int(reverb)),
@@ -190,13 +206,10 @@ def render_clip(clip: Clip, folder: Path, accompaniment: str | None = None) -> P
     stem = f"{Path(clip.name).stem}_{clip.start_s:g}_{clip.duration_s:g}"
     stem += f"+{Path(accompaniment).stem}" if accompaniment else ""
     n = int(round(clip.duration_s * SAMPLE_RATE))
-    drums = _fit(_fluidsynth(_drum_smf(clip, folder / f"{stem}.drums.mid"), folder / f"{stem}.drums.wav"), n)
-    mix = drums
+    mix = fit(fluidsynth(drum_smf(clip.notes, folder / f"{stem}.drums.mid"), folder / f"{stem}.drums.wav"), n)
     if accompaniment:
-        acc_mid = _accompaniment_smf(accompaniment, 10.0, clip.duration_s, folder / f"{stem}.acc.mid")
-        acc = _fit(_fluidsynth(acc_mid, folder / f"{stem}.acc.wav"), n)
-        gain = 10 ** (ACCOMPANIMENT_DB / 20) * _rms(drums) / max(_rms(acc), 1e-9)
-        mix = drums + gain * acc
+        acc_mid = accompaniment_smf(accompaniment, 10.0, clip.duration_s, folder / f"{stem}.acc.mid")
+        mix = mix_under(mix, fit(fluidsynth(acc_mid, folder / f"{stem}.acc.wav"), n), ACCOMPANIMENT_DB)
     mix = mix / max(1.0, float(np.abs(mix).max()) / 0.95)
     out = folder / f"{stem}.wav"
     with wave.open(str(out), "wb") as w:
@@ -207,12 +220,18 @@ def render_clip(clip: Clip, folder: Path, accompaniment: str | None = None) -> P
     return out
 
 
-def _fit(x: np.ndarray, n: int) -> np.ndarray:
+def fit(x: np.ndarray, n: int) -> np.ndarray:
+    """``x`` cut or padded with zeros to ``n`` samples."""
     return x[:n] if x.size >= n else np.concatenate([x, np.zeros(n - x.size)])
 
 
-def _rms(x: np.ndarray) -> float:
+def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x * x)))
+
+
+def mix_under(drums: np.ndarray, acc: np.ndarray, db: float) -> np.ndarray:
+    """``drums`` with ``acc`` mixed under them at ``db`` dB RMS relative to them."""
+    return drums + 10 ** (db / 20) * rms(drums) / max(rms(acc), 1e-9) * acc
 
 
 def score(reference: dict[str, np.ndarray], estimate: dict[str, np.ndarray]) -> dict[str, tuple]:

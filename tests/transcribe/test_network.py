@@ -1,8 +1,12 @@
-"""The onset network: its training's gradients are right (finite differences), the shipped network runs
-what the training trained (the same outputs on the same windows), its weights file is complete, and the
-made-up training parts are playable drum parts. Training itself is tools/train_transcriber.py."""
+"""The onset network: its training's gradients are right (finite differences), the package runs what the
+training trained (the same outputs on the same windows), the weights `make setup` trained are complete,
+a small run of the training tool writes weights the transcriber reads, and the made-up training parts
+are playable drum parts. Training itself is tools/train_transcriber.py."""
 
 from __future__ import annotations
+
+import dataclasses
+import sys
 
 import numpy as np
 import pytest
@@ -23,14 +27,15 @@ def test_the_training_gradients_match_finite_differences():
     tr = _trainer()
     xw = rng.normal(size=(6, len(nw.CONTEXT), 5))
     target = rng.choice([0.0, 0.5, 1.0], size=(6, len(nw.CLASSES)), p=[0.8, 0.1, 0.1])
-    _, grads = tr.gradients(xw, target)
+    w = rng.choice([1.0, tt.QUIET_EVERY], size=6)        # the quiet frames' weight
+    _, grads = tr.gradients(xw, target, w)
     for name, g in grads.items():
         for idx in [tuple(rng.integers(0, s) for s in g.shape) for _ in range(4)]:
             keep = tr.p[name][idx]
             tr.p[name][idx] = keep + 1e-6
-            up, _ = tr.gradients(xw, target)
+            up, _ = tr.gradients(xw, target, w)
             tr.p[name][idx] = keep - 1e-6
-            down, _ = tr.gradients(xw, target)
+            down, _ = tr.gradients(xw, target, w)
             tr.p[name][idx] = keep
             assert g[idx] == pytest.approx((up - down) / 2e-6, rel=1e-3, abs=1e-9), (name, idx)
 
@@ -41,7 +46,7 @@ def test_the_network_runs_what_was_trained():
     rng = np.random.default_rng(1)
     tr = _trainer()
     x = rng.normal(size=(40, 5)).astype(np.float32)
-    net = tr.network(np.full(len(nw.CLASSES), 0.5))
+    net = tr.network()
     net = nw.Network(**{k: np.asarray(getattr(net, k), np.float64) for k in nw.Network.__dataclass_fields__})
     xs = nw.padded((x - tr.mean) / tr.std)
     frames = np.arange(len(x))
@@ -52,7 +57,7 @@ def test_the_network_runs_what_was_trained():
     np.testing.assert_allclose(net.activations(x, chunk=7), want, rtol=1e-4, atol=1e-6)
 
 
-def test_the_shipped_weights_fit_the_network():
+def test_the_trained_weights_fit_the_network():
     ens = nw.Ensemble.load()
     d = 2 * 74
     assert len(ens.members) >= 2 and ens.thresholds.shape == (len(nw.CLASSES),)
@@ -67,7 +72,7 @@ def test_the_shipped_weights_fit_the_network():
 
 def test_an_ensemble_averages_its_members_and_saves_as_it_loads(tmp_path):
     rng = np.random.default_rng(2)
-    nets = tuple(_trainer(seed=s).network(np.full(len(nw.CLASSES), 0.5)) for s in (4, 5))
+    nets = tuple(_trainer(seed=s).network() for s in (4, 5))
     ens = nw.Ensemble(members=nets, thresholds=np.linspace(0.2, 0.6, len(nw.CLASSES)))
     x = rng.normal(size=(30, 5)).astype(np.float32)
     np.testing.assert_allclose(ens.activations(x), (nets[0].activations(x) + nets[1].activations(x)) / 2,
@@ -87,3 +92,26 @@ def test_the_made_up_parts_are_drum_parts():
         classes = np.array([nw.class_of_note(n) for n in part[:, 1]])
         assert np.all(classes >= 0)
         assert {0, 1, 2} <= set(classes.tolist())
+
+
+def test_a_small_training_run_writes_weights_the_transcriber_reads(tmp_path, monkeypatch):
+    """What `make setup` runs, at a tenth of a tenth of the clips and one epoch: the clips are made through
+    the training soundfonts, the members trained, the pick levels chosen, and the file it writes is an
+    ensemble that transcribes."""
+    from tests.transcribe.conftest import _need_fluidsynth
+
+    _need_fluidsynth()
+    if any(c >= 0 and not (tt.SF2 / f).exists() for f, c, _ in tt.DRUM_FONTS):
+        pytest.skip("needs the training soundfonts (make setup installs them: .ci/ensure-fluidsynth)")
+    monkeypatch.setattr(tt, "RECIPES", tuple(dataclasses.replace(r, clips=10) for r in tt.RECIPES))
+    monkeypatch.setattr(tt, "EPOCHS", 1)
+    out = tmp_path / "weights" / "network.npz"
+    monkeypatch.setattr(sys, "argv", ["train_transcriber.py", "--out", str(out), "--cache", str(tmp_path)])
+    assert tt.main() == 0
+    assert sorted(p.name for p in out.parent.iterdir()) == ["network.npz"]      # no part file left
+    assert len(list((tmp_path / "varied").glob("clip_*.npz"))) == 10
+    ens = nw.Ensemble.load(out)
+    assert len(ens.members) == tt.MEMBERS and np.all((ens.thresholds > 0.1) & (ens.thresholds < 0.9))
+    x = nw.features(*(np.random.default_rng(0).random((2, 74, 300)).astype(np.float32)))
+    act = ens.activations(x)
+    assert act.shape == (300, len(nw.CLASSES)) and np.all((act >= 0) & (act <= 1))
