@@ -381,6 +381,7 @@ class Streaks:
         motion, j = self._ends(frame // BLOCK), 2 * ((frame % BLOCK) * fr.K + k)
         now = fr.scene.posed                                     # as the sub-frame was rendered
         start, end = fr.scene.poser.pose(motion, j), fr.scene.poser.pose(motion, j + 1)
-        meshes = {i: (f, now[n][0], start[n][0], end[n][0]) for n, (i, f) in self.faces.items()}
+        meshes = {i: (f, now[n][0].astype(np.float64), start[n][0].astype(np.float64),
+                      end[n][0].astype(np.float64)) for n, (i, f) in self.faces.items()}
         flow = self.lib.pixel_motion(aov, meshes, track.to_world[at], float(track.fov[at]))
         return self.lib.streak(img, flow, aov[..., 3], seed=seed)

@@ -56,8 +56,7 @@ def pixel_motion(aov: np.ndarray, meshes: dict[int, tuple[np.ndarray, np.ndarray
                  to_world: np.ndarray, fov_x: float) -> np.ndarray:
     """(H, W, 2) pixels each pixel's surface moves over the slice, end minus start (0 off the moving
     meshes). ``aov``: the (H, W, 6) pass (AOVS); ``meshes``: {shape index as the pass writes it:
-    (faces (F, 3), vertices now, at the slice's start, at its end (V, 3), any float dtype)} of the moving
-    meshes."""
+    (faces (F, 3), vertices now, at the slice's start, at its end (V, 3))} of the moving meshes."""
     H, W = aov.shape[:2]
     flat = aov.reshape(-1, 6)
     shape = np.rint(flat[:, 4]).astype(np.int64)
@@ -68,9 +67,8 @@ def pixel_motion(aov: np.ndarray, meshes: dict[int, tuple[np.ndarray, np.ndarray
         if len(sel) == 0:
             continue
         tri = faces[prim[sel]]
-        corners = now[tri].astype(np.float64)          # (n, 3, 3): only the triangles the pixels hit
-        w = barycentric(flat[sel, :3].astype(np.float64), corners[:, 0], corners[:, 1], corners[:, 2])
-        ends = [np.einsum("nk,nkc->nc", w, v[tri].astype(np.float64)) for v in (start, end)]
+        w = barycentric(flat[sel, :3].astype(np.float64), now[tri[:, 0]], now[tri[:, 1]], now[tri[:, 2]])
+        ends = [np.einsum("nk,nkc->nc", w, v[tri]) for v in (start, end)]
         a, b = (_pixels(e, to_world, fov_x, W, H) for e in ends)
         out[sel] = b - a
     return out.reshape(H, W, 2)
