@@ -70,7 +70,7 @@ def weights_digest(path: Path | None = None) -> str:
 def _existing(path: Path) -> Path:
     if not path.is_file():
         raise ModelError("the transcriber's weights are missing: `make setup` in a checkout trains them "
-                         f"(tools/train_transcriber.py, about 5 min), or set {WEIGHTS_ENV} to a weights "
+                         f"(tools/train_transcriber.py, about 7 min), or set {WEIGHTS_ENV} to a weights "
                          "file", path=str(path))
     return path
 
